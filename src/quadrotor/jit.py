@@ -34,3 +34,13 @@ def kernel(fn: F) -> F:
     if _numba is None:
         return fn
     return _numba.njit(cache=True, fastmath=False, nogil=True)(fn)  # type: ignore[no-any-return]
+
+
+def parallel_kernel(fn: F) -> F:
+    """Like :func:`kernel`, with ``prange`` loops spread over the machine's cores."""
+    if _numba is None:
+        return fn
+    return _numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)(fn)  # type: ignore[no-any-return]
+
+
+prange = _numba.prange if _numba is not None else range
