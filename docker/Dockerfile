@@ -1,0 +1,47 @@
+# One image for every quadftc service: the plant (sitl_plant), the companion (companion) and the ground
+# runner (quadftc). Build from the repository root:
+#   docker build -f docker/Dockerfile -t quadftc:local .          # any Docker host with PyPI access
+#   scripts/build-images                                         # offline: wheels from docker/wheelhouse only
+# pip looks in docker/wheelhouse first (empty in a checkout; scripts/build-images fills it in its own build
+# context) and, unless PIP_NO_INDEX=1, falls back to the package index for anything not there.
+FROM python:3.11-slim AS build
+LABEL org.quadftc.image="quadftc-build"
+ARG PIP_NO_INDEX=0
+COPY docker/wheelhouse/ /tmp/wheelhouse/
+COPY pyproject.toml README* /tmp/src/
+# Dependencies first, from pyproject.toml alone (an empty src/), so this layer is rebuilt only when they
+# change; then the project itself. A venv in its own stage: the final image gets no wheels.
+# [fast] brings numba for the compiled kernels; everything runs without it, but the lab's sweeps want it.
+RUN python -m venv /opt/quadftc/venv \
+    && mkdir -p /tmp/src/src \
+    && /opt/quadftc/venv/bin/pip install --no-cache-dir --disable-pip-version-check \
+        --find-links /tmp/wheelhouse "/tmp/src[fast]"
+COPY src/ /tmp/src/src/
+RUN /opt/quadftc/venv/bin/pip install --no-cache-dir --disable-pip-version-check --no-deps \
+        --find-links /tmp/wheelhouse --force-reinstall /tmp/src
+
+FROM python:3.11-slim
+LABEL org.quadftc.image="quadftc"
+ARG UID=1000
+ENV PATH=/opt/quadftc/venv/bin:$PATH \
+    PYTHONUNBUFFERED=1 \
+    PYTHONDONTWRITEBYTECODE=1 \
+    MAVLINK20=1 \
+    QUADFTC_HOME=/opt/quadftc \
+    MPLBACKEND=Agg \
+    MPLCONFIGDIR=/var/cache/quadftc/matplotlib \
+    NUMBA_CACHE_DIR=/var/cache/quadftc/numba
+COPY --from=build /opt/quadftc/venv /opt/quadftc/venv
+COPY configs/ /opt/quadftc/configs/
+COPY missions/ /opt/quadftc/missions/
+
+# A non-root user; /flights is where the ground runner writes (a named volume takes this ownership).
+RUN useradd --uid "$UID" --create-home --shell /usr/sbin/nologin quadftc \
+    && mkdir -p /flights "$MPLCONFIGDIR" "$NUMBA_CACHE_DIR" \
+    && chown -R quadftc:quadftc /flights /var/cache/quadftc
+USER quadftc
+WORKDIR /flights
+
+# 14540: plant -> companion (offboard link), 14550: plant -> ground station. UDP, as in PX4 SITL.
+EXPOSE 14540/udp 14550/udp
+CMD ["quadftc", "--help"]
