@@ -156,7 +156,7 @@ def test_bad_values_are_named():
         airframe_from_dict({**AF.as_dict(), "mass": 1})
     with pytest.raises(AirframeError, match=r"neither a preset nor a file; presets: consistent-d, paper, physical"):
         load_airframe("nope")
-    with pytest.raises(ValueError, match="gamma 1.5 is out of range; allowed"):
+    with pytest.raises(ValueError, match=r"gamma 1\.5 is out of range; allowed"):
         Fault.hard_over(1, 1.5)
     with pytest.raises(ValueError, match="motor 5 is out of range"):
         Fault.hard_over(5, 0.1)
