@@ -1,0 +1,323 @@
+"""The mission protocol, vehicle side (https://mavlink.io/en/services/mission.html), PX4 convention: seq 0 is the
+first mission item, not home.
+
+Upload: ``MISSION_COUNT`` -> the plant requests each item with ``MISSION_REQUEST_INT``, re-requesting after
+``RETRY_S`` and giving up after ``TIMEOUT_S`` without progress (``MISSION_ACK`` ``OPERATION_CANCELLED``); items
+with an unexpected seq (lost, duplicated, out of order) are ignored and the expected one re-requested. Each item is
+checked as it arrives and the whole mission once complete; a failure is acked with the matching
+``MAV_MISSION_RESULT`` and the previous mission stays. ``MISSION_ITEM`` (float) is accepted as well as
+``MISSION_ITEM_INT``. Download: ``MISSION_REQUEST_LIST`` -> ``MISSION_COUNT``; ``MISSION_REQUEST_INT`` ->
+``MISSION_ITEM_INT`` and the deprecated ``MISSION_REQUEST`` -> ``MISSION_ITEM``; the vehicle side of a download
+is stateless, so any re-request is answered. Fence and rally plans are refused with ``MAV_MISSION_UNSUPPORTED``.
+While a mission runs the plan cannot be replaced or cleared (``MAV_MISSION_DENIED``).
+
+Progress is the plant's: item i counts as reached when mission time passes t_i of the schedule
+(:func:`quadrotor.mission.schedule_from_items`), and is then the current item.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from quadrotor.geodetic import Home
+from quadrotor.mission import (
+    POSITION_COMMANDS,
+    SUPPORTED_FRAMES,
+    MissionError,
+    MissionItem,
+    Schedule,
+    schedule_from_items,
+    validate_item,
+)
+from sitl_plant.mav import mavlink as mav
+
+log = logging.getLogger(__name__)
+
+RETRY_S = 0.25  # PX4's MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT
+TIMEOUT_S = 5.0  # PX4's MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT
+MAX_ITEMS = 1000
+ACK_REPEAT_S = 5.0  # how long a re-sent last item still gets the final ACK again
+
+Reply = Callable[[Any], None]
+
+
+def item_result(item: MissionItem) -> int:
+    """The MAV_MISSION_RESULT for an item that :func:`validate_item` refuses (same checks, same order)."""
+    if item.command not in POSITION_COMMANDS:
+        return mav.MAV_MISSION_UNSUPPORTED
+    if item.frame not in SUPPORTED_FRAMES:
+        return mav.MAV_MISSION_UNSUPPORTED_FRAME
+    if not math.isfinite(item.param1) or item.param1 < 0.0:
+        return mav.MAV_MISSION_INVALID_PARAM1
+    if not math.isfinite(item.param2):
+        return mav.MAV_MISSION_INVALID_PARAM2
+    if not math.isfinite(item.z):
+        return mav.MAV_MISSION_INVALID_PARAM7
+    if not -900_000_000 <= item.x <= 900_000_000:
+        return mav.MAV_MISSION_INVALID_PARAM5_X
+    if not -1_800_000_000 <= item.y <= 1_800_000_000:
+        return mav.MAV_MISSION_INVALID_PARAM6_Y
+    if math.isinf(item.param4):
+        return mav.MAV_MISSION_INVALID_PARAM4
+    return mav.MAV_MISSION_ERROR
+
+
+def _item_from_msg(m: Any, seq: int) -> MissionItem:
+    if m.get_type() == "MISSION_ITEM":
+        x = int(round(m.x * 1e7)) if math.isfinite(m.x) else 2**31
+        y = int(round(m.y * 1e7)) if math.isfinite(m.y) else 2**31
+    else:
+        x, y = int(m.x), int(m.y)
+    return MissionItem(seq=seq, command=m.command, frame=m.frame, param1=m.param1, param2=m.param2,
+                       param3=m.param3, param4=m.param4, x=x, y=y, z=m.z, autocontinue=m.autocontinue,
+                       current=m.current)
+
+
+@dataclass
+class _Upload:
+    peer: tuple[Any, ...]
+    reply: Reply
+    target: tuple[int, int]
+    count: int
+    items: list[MissionItem] = field(default_factory=list)
+    last_request: float = 0.0
+    last_progress: float = 0.0
+    retries: int = 0
+
+
+class MissionServer:
+    def __init__(self, sysid: int, compid: int, home: Home, is_running: Callable[[], bool],
+                 statustext: Callable[[int, str], None], broadcast: Callable[[Any], None]) -> None:
+        self.sysid, self.compid = sysid, compid
+        self.home = home
+        self._is_running = is_running
+        self._statustext = statustext
+        self._broadcast = broadcast
+        self.items: tuple[MissionItem, ...] = ()
+        self.schedule: Schedule | None = None
+        self._times_us: list[int] = []
+        self.current = 0
+        self.reached = -1  # highest item reached in the running mission
+        self.started = False
+        self._upload: _Upload | None = None
+        self._last_ack: tuple[tuple[Any, ...], int, float, int] | None = None  # peer, last seq, time, result
+        self.counters = {"re_requests": 0, "ignored_items": 0, "uploads": 0, "failed_uploads": 0}
+
+    # -- state -------------------------------------------------------------------------------------------------
+    @property
+    def complete(self) -> bool:
+        return self.started and bool(self.items) and self.reached >= len(self.items) - 1
+
+    def mission_state(self) -> int:
+        if not self.items:
+            return mav.MISSION_STATE_NO_MISSION
+        if not self.started:
+            return mav.MISSION_STATE_NOT_STARTED
+        return mav.MISSION_STATE_COMPLETE if self.complete else mav.MISSION_STATE_ACTIVE
+
+    def mission_current(self) -> Any:
+        return mav.MAVLink_mission_current_message(self.current, len(self.items), self.mission_state(),
+                                                   1 if self.started else 0)
+
+    def start(self) -> None:
+        """MISSION_START: mission time 0, nothing reached yet."""
+        self.started = True
+        self.reached = -1
+        self.current = 0
+
+    def stop(self) -> None:
+        self.started = False
+
+    def progress(self, t_us: int) -> list[Any]:
+        """Messages announcing items reached by mission time ``t_us`` (MISSION_ITEM_REACHED, MISSION_CURRENT)."""
+        out: list[Any] = []
+        if not self.started:
+            return out
+        times = self._times_us
+        while self.reached + 1 < len(times) and t_us >= times[self.reached + 1]:
+            self.reached += 1
+            out.append(mav.MAVLink_mission_item_reached_message(self.reached))
+        if out:
+            self.current = self.reached
+            out.append(self.mission_current())
+        return out
+
+    def set_current(self, seq: int) -> bool:
+        if self.started and self._is_running():
+            return False  # the schedule is timed: progress cannot jump while it runs
+        if not 0 <= seq < len(self.items):
+            return False
+        self.current = seq
+        self._broadcast(self.mission_current())
+        return True
+
+    def _commit(self, items: list[MissionItem], schedule: Schedule | None) -> None:
+        self.items = tuple(items)
+        self.schedule = schedule
+        self._times_us = [] if schedule is None else [int(round(t * 1e6)) for t in schedule.times]
+        self.current = 0
+        self.reached = -1
+        self.started = False
+        self._broadcast(self.mission_current())
+
+    # -- protocol ----------------------------------------------------------------------------------------------
+    def _for_us(self, m: Any) -> bool:
+        return m.target_system in (0, self.sysid) and m.target_component in (0, self.compid)
+
+    def _ack(self, reply: Reply, target: tuple[int, int], result: int, mission_type: int) -> None:
+        reply(mav.MAVLink_mission_ack_message(target[0], target[1], result, mission_type))
+
+    def handle(self, m: Any, peer: tuple[Any, ...], reply: Reply) -> None:
+        if not self._for_us(m):
+            return
+        t = m.get_type()
+        target = (m.get_srcSystem(), m.get_srcComponent())
+        mission_type = getattr(m, "mission_type", mav.MAV_MISSION_TYPE_MISSION)
+        if t == "MISSION_COUNT":
+            self._on_count(m, peer, reply, target, mission_type)
+        elif t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            self._on_item(m, peer, reply, target, mission_type)
+        elif t == "MISSION_REQUEST_LIST":
+            if mission_type != mav.MAV_MISSION_TYPE_MISSION:
+                self._ack(reply, target, mav.MAV_MISSION_UNSUPPORTED, mission_type)
+            else:
+                reply(mav.MAVLink_mission_count_message(target[0], target[1], len(self.items), mission_type))
+        elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            self._on_request(m, reply, target, mission_type, as_int=(t == "MISSION_REQUEST_INT"))
+        elif t == "MISSION_CLEAR_ALL":
+            self._on_clear(reply, target, mission_type)
+        elif t == "MISSION_SET_CURRENT" and not self.set_current(m.seq):
+            self._statustext(mav.MAV_SEVERITY_WARNING, f"mission: cannot set current item {m.seq}")
+            reply(self.mission_current())
+        # MISSION_ACK from the ground ends a download; the vehicle side keeps no download state.
+
+    def _on_count(self, m: Any, peer: tuple[Any, ...], reply: Reply, target: tuple[int, int],
+                  mission_type: int) -> None:
+        if mission_type != mav.MAV_MISSION_TYPE_MISSION:
+            self._ack(reply, target, mav.MAV_MISSION_UNSUPPORTED, mission_type)
+            return
+        if self._is_running():
+            self._statustext(mav.MAV_SEVERITY_WARNING, "mission: upload refused while the mission runs")
+            self._ack(reply, target, mav.MAV_MISSION_DENIED, mission_type)
+            return
+        up = self._upload
+        if up is not None and up.peer != peer:
+            self._ack(reply, target, mav.MAV_MISSION_DENIED, mission_type)  # busy with another ground station
+            return
+        if m.count == 0:
+            self._upload = None
+            self._commit([], None)
+            self._ack(reply, target, mav.MAV_MISSION_ACCEPTED, mission_type)
+            return
+        if m.count > MAX_ITEMS:
+            self._upload = None
+            self._ack(reply, target, mav.MAV_MISSION_NO_SPACE, mission_type)
+            return
+        now = time.monotonic()
+        self._upload = _Upload(peer, reply, target, m.count, last_progress=now)
+        self._request_next(now)
+
+    def _request_next(self, now: float) -> None:
+        up = self._upload
+        assert up is not None
+        up.last_request = now
+        up.reply(mav.MAVLink_mission_request_int_message(up.target[0], up.target[1], len(up.items),
+                                                         mav.MAV_MISSION_TYPE_MISSION))
+
+    def _on_item(self, m: Any, peer: tuple[Any, ...], reply: Reply, target: tuple[int, int],
+                 mission_type: int) -> None:
+        up = self._upload
+        if up is None or up.peer != peer:
+            last = self._last_ack
+            if last is not None and last[0] == peer and m.seq == last[1] and time.monotonic() - last[2] < ACK_REPEAT_S:
+                self._ack(reply, target, last[3], mission_type)  # our final ACK was lost: say it again
+            return
+        if mission_type != mav.MAV_MISSION_TYPE_MISSION or m.seq != len(up.items):
+            self.counters["ignored_items"] += 1
+            self.counters["re_requests"] += 1
+            self._request_next(time.monotonic())
+            return
+        item = _item_from_msg(m, m.seq)
+        try:
+            validate_item(item)
+        except MissionError as e:
+            self._fail(up, item_result(item), str(e))
+            return
+        up.items.append(item)
+        up.last_progress = time.monotonic()
+        up.retries = 0
+        if len(up.items) < up.count:
+            self._request_next(up.last_progress)
+            return
+        try:
+            schedule = schedule_from_items(up.items, self.home)
+        except MissionError as e:
+            self._fail(up, mav.MAV_MISSION_INVALID, str(e))
+            return
+        self._upload = None
+        self._commit(up.items, schedule)
+        self.counters["uploads"] += 1
+        self._last_ack = (up.peer, up.count - 1, time.monotonic(), mav.MAV_MISSION_ACCEPTED)
+        self._ack(up.reply, up.target, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_MISSION)
+        self._statustext(mav.MAV_SEVERITY_INFO, f"mission: {up.count} items accepted")
+
+    def _fail(self, up: _Upload, result: int, why: str) -> None:
+        self._upload = None
+        self.counters["failed_uploads"] += 1
+        self._last_ack = (up.peer, len(up.items), time.monotonic(), result)
+        self._statustext(mav.MAV_SEVERITY_WARNING, f"mission rejected: {why}")
+        self._ack(up.reply, up.target, result, mav.MAV_MISSION_TYPE_MISSION)
+
+    def _on_request(self, m: Any, reply: Reply, target: tuple[int, int], mission_type: int, as_int: bool) -> None:
+        if mission_type != mav.MAV_MISSION_TYPE_MISSION:
+            self._ack(reply, target, mav.MAV_MISSION_UNSUPPORTED, mission_type)
+            return
+        if not 0 <= m.seq < len(self.items):
+            self._ack(reply, target, mav.MAV_MISSION_INVALID_SEQUENCE, mission_type)
+            return
+        it = self.items[m.seq]
+        cur = 1 if m.seq == self.current else 0
+        if as_int:
+            reply(mav.MAVLink_mission_item_int_message(
+                target[0], target[1], it.seq, it.frame, it.command, cur, it.autocontinue, it.param1, it.param2,
+                it.param3, it.param4, it.x, it.y, it.z, mission_type))
+        else:
+            reply(mav.MAVLink_mission_item_message(
+                target[0], target[1], it.seq, it.frame, it.command, cur, it.autocontinue, it.param1, it.param2,
+                it.param3, it.param4, it.x * 1e-7, it.y * 1e-7, it.z, mission_type))
+
+    def _on_clear(self, reply: Reply, target: tuple[int, int], mission_type: int) -> None:
+        if mission_type not in (mav.MAV_MISSION_TYPE_MISSION, mav.MAV_MISSION_TYPE_ALL):
+            self._ack(reply, target, mav.MAV_MISSION_UNSUPPORTED, mission_type)
+            return
+        if self._is_running():
+            self._ack(reply, target, mav.MAV_MISSION_DENIED, mission_type)
+            return
+        self._upload = None
+        self._commit([], None)
+        self._ack(reply, target, mav.MAV_MISSION_ACCEPTED, mission_type)
+
+    def poll(self, now: float) -> None:
+        """Upload timers: re-request the expected item, or give up."""
+        up = self._upload
+        if up is None:
+            return
+        if now - up.last_progress >= TIMEOUT_S:
+            self._upload = None
+            self.counters["failed_uploads"] += 1
+            self._statustext(mav.MAV_SEVERITY_WARNING,
+                             f"mission upload timed out waiting for item {len(up.items)}")
+            self._ack(up.reply, up.target, mav.MAV_MISSION_OPERATION_CANCELLED, mav.MAV_MISSION_TYPE_MISSION)
+        elif now - up.last_request >= RETRY_S:
+            up.retries += 1
+            self.counters["re_requests"] += 1
+            self._request_next(now)
+
+    def next_deadline(self) -> float | None:
+        up = self._upload
+        return None if up is None else min(up.last_request + RETRY_S, up.last_progress + TIMEOUT_S)

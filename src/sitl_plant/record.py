@@ -1,0 +1,47 @@
+"""The full-rate truth record of a mission: one CSV row per control period.
+
+Row k holds the state at the start of period k (the state sent to the companion, t_us = k * period), the command
+received for it (squared speeds, paper units, after clamping) and the applied squared speeds and caps after the
+period. Floats are written with ``repr`` (shortest round-trip form), so they read back bit-exactly. Each
+``MISSION_START`` starts a new file (truncates); the file is flushed at disarm, crash, SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import IO
+
+import numpy as np
+
+STATE_NAMES = ("phi", "dphi", "theta", "dtheta", "psi", "dpsi", "x", "dx", "y", "dy", "z", "dz")
+HEADER = ",".join(("t_us", *STATE_NAMES, *(f"w2_cmd_{i}" for i in range(1, 5)), *(f"w2_{i}" for i in range(1, 5)),
+                   *(f"w2_cap_{i}" for i in range(1, 5))))
+
+
+class Record:
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._f: IO[str] | None = None
+        self.rows = 0
+
+    def start(self) -> None:
+        self.close()
+        self._f = open(self.path, "w", buffering=1 << 16)  # noqa: SIM115 - owned until close()
+        self._f.write(HEADER + "\n")
+        self.rows = 0
+
+    def row(self, t_us: int, x: list[float], w2_cmd: list[float], w2: np.ndarray, cap: np.ndarray) -> None:
+        if self._f is None:
+            return
+        self._f.write(f"{t_us},{','.join(map(repr, x))},{','.join(map(repr, w2_cmd))},"
+                      f"{','.join(map(repr, w2.tolist()))},{','.join(map(repr, cap.tolist()))}\n")
+        self.rows += 1
+
+    def flush(self) -> None:
+        if self._f is not None:
+            self._f.flush()
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.close()
+            self._f = None

@@ -1,0 +1,238 @@
+"""The telemetry stream: which messages each link gets, how often, and how each is built from the vehicle.
+
+Rates are in the plant's stream clock: simulated time while the vehicle steps (so a lockstep flight at 20x real
+time sends 20x as many messages per wall second), wall time otherwise. ``MAV_CMD_SET_MESSAGE_INTERVAL`` changes
+a rate on the link it came from. ``HEARTBEAT`` additionally goes out at least once per wall second, so a stalled
+lockstep does not look like a lost vehicle.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from quadrotor.wire import encode_hil, encode_standard_into
+from sitl_plant.mav import mavlink as mav
+
+if TYPE_CHECKING:
+    from sitl_plant.autopilot import Autopilot
+
+M = mav
+# Default intervals (us). A rate of 0 here means "off unless asked for".
+GCS_DEFAULT_HZ: dict[int, float] = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    M.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 20.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    M.MAVLINK_MSG_ID_ESC_TELEMETRY_1_TO_4: 10.0,
+    M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 10.0,
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 10.0,
+    M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: 0.0,
+}
+# The companion link gets the same stream; while the vehicle steps it also gets the state triple every period.
+COMPANION_DEFAULT_HZ: dict[int, float] = dict(GCS_DEFAULT_HZ)
+COMPANION_DEFAULT_HZ.update({M.MAVLINK_MSG_ID_ATTITUDE: 10.0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
+                             M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: 10.0})
+STATE_TRIPLE = (M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
+STREAMABLE = tuple(GCS_DEFAULT_HZ)
+
+# PX4 custom modes: main mode in bits 16-23, sub mode in bits 24-31
+PX4_MAIN_POSCTL, PX4_MAIN_AUTO = 3, 4
+PX4_SUB_AUTO_LOITER, PX4_SUB_AUTO_MISSION, PX4_SUB_AUTO_LAND = 3, 4, 6
+
+
+def px4_mode(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+# Controllers the companion runs: present and enabled; unhealthy while the companion is lost.
+CONTROL_SENSORS = (M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+                   | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+                   | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL)
+PLANT_SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_GPS
+                 | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_AHRS)
+
+
+def interval_us(hz: float) -> int:
+    return 0 if hz <= 0 else round(1e6 / hz)
+
+
+@dataclass
+class _Stream:
+    msgid: int
+    interval_us: int  # 0 = off
+    default_us: int
+    next_us: float = 0.0
+
+
+class Streams:
+    """The per-link schedule of periodic messages."""
+
+    def __init__(self, defaults_hz: dict[int, float], min_interval_us: int) -> None:
+        self.min_interval_us = min_interval_us
+        self.streams = {k: _Stream(k, interval_us(v), interval_us(v)) for k, v in defaults_hz.items()}
+        self.next_due = 0.0
+
+    def set_interval(self, msgid: int, us: float, now_us: float) -> bool:
+        """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, > 0 that interval (>= the control period)."""
+        s = self.streams.get(msgid)
+        if s is None or not math.isfinite(us) or us < -1:
+            return False
+        if us == -1:
+            s.interval_us = 0
+        elif us == 0:
+            s.interval_us = s.default_us
+        else:
+            s.interval_us = max(int(us), self.min_interval_us)
+        s.next_us = now_us
+        self._recompute()
+        return True
+
+    def get_interval(self, msgid: int) -> int | None:
+        s = self.streams.get(msgid)
+        if s is None:
+            return None
+        return s.interval_us if s.interval_us > 0 else -1
+
+    def _recompute(self) -> None:
+        due = [s.next_us for s in self.streams.values() if s.interval_us > 0]
+        self.next_due = min(due) if due else math.inf
+
+    def due(self, now_us: float, skip: tuple[int, ...] = ()) -> list[int]:
+        if now_us < self.next_due:
+            return []
+        out = []
+        for s in self.streams.values():
+            if s.interval_us > 0 and now_us >= s.next_us:
+                s.next_us = max(s.next_us + s.interval_us, now_us - s.interval_us)
+                if s.msgid not in skip:
+                    out.append(s.msgid)
+        self._recompute()
+        return out
+
+    def sent(self, msgid: int, now_us: float) -> None:
+        """An out-of-schedule send (e.g. the wall-clock heartbeat) restarts that stream's period."""
+        s = self.streams.get(msgid)
+        if s is not None and s.interval_us > 0:
+            s.next_us = now_us + s.interval_us
+            self._recompute()
+
+
+class Builders:
+    """Message builders; every time field carries mission time (0 before a mission starts)."""
+
+    def __init__(self, ap: Autopilot) -> None:
+        self.ap = ap
+        self._cache_key: tuple[int, int] = (-1, -1)
+        self._std_buf = np.empty(12)
+        self._std: list[float] = [0.0] * 12
+        self._hil: Any = None
+        self.by_id: dict[int, Callable[[], Any]] = {
+            M.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
+            M.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
+            M.MAVLINK_MSG_ID_ATTITUDE: self.attitude,
+            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self.local_position_ned,
+            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self.global_position_int,
+            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self.extended_sys_state,
+            M.MAVLINK_MSG_ID_MISSION_CURRENT: lambda: self.ap.missions.mission_current(),
+            M.MAVLINK_MSG_ID_ESC_TELEMETRY_1_TO_4: self.esc_telemetry,
+            M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self.actuator_output_status,
+            M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self.servo_output_raw,
+            M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: self.hil_state_quaternion,
+            M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
+        }
+
+    def _fields(self) -> tuple[Any, Any]:
+        key = (self.ap.epoch, self.ap.vehicle.step_index)
+        if key != self._cache_key:
+            x = self.ap.vehicle.x
+            encode_standard_into(x, self._std_buf)
+            self._std = self._std_buf.tolist()
+            self._hil = encode_hil(x, self.ap.home)
+            self._cache_key = key
+        return self._std, self._hil
+
+    def invalidate(self) -> None:
+        self._cache_key = (-1, -1)
+
+    @property
+    def t_us(self) -> int:
+        return self.ap.mission_t_us
+
+    def heartbeat(self) -> Any:
+        ap = self.ap
+        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        main, sub = ap.px4_mode()
+        if main == PX4_MAIN_AUTO:
+            base |= M.MAV_MODE_FLAG_AUTO_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+        else:
+            base |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if ap.armed:
+            base |= M.MAV_MODE_FLAG_SAFETY_ARMED
+        return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base, px4_mode(main, sub),
+                                           ap.system_status(), 3)
+
+    def sys_status(self) -> Any:
+        ap = self.ap
+        present = PLANT_SENSORS | CONTROL_SENSORS
+        health = PLANT_SENSORS | (0 if ap.companion_lost else CONTROL_SENSORS)
+        st = ap.link_stats_total()
+        drop = 0 if st[0] == 0 else min(10000, round(10000 * st[1] / max(1, st[0] + st[1])))
+        return M.MAVLink_sys_status_message(present, present, health, 0, 16800, -1, -1, drop,
+                                            min(65535, st[1]), 0, 0, 0, 0)
+
+    def attitude(self) -> Any:
+        s, _ = self._fields()
+        return M.MAVLink_attitude_message(self.t_us // 1000, *s[0:6])
+
+    def local_position_ned(self) -> Any:
+        s, _ = self._fields()
+        return M.MAVLink_local_position_ned_message(self.t_us // 1000, *s[6:12])
+
+    def global_position_int(self) -> Any:
+        s, h = self._fields()
+        x = self.ap.vehicle.x
+        hdg = round(math.degrees(s[2]) * 100.0) % 36000
+        return M.MAVLink_global_position_int_message(self.t_us // 1000, h.lat, h.lon, h.alt,
+                                                     int(round(x[10] * 1000.0)), h.vx, h.vy, h.vz, hdg)
+
+    def hil_state_quaternion(self) -> Any:
+        _, h = self._fields()
+        return M.MAVLink_hil_state_quaternion_message(self.t_us, list(h.attitude_quaternion), h.rollspeed,
+                                                      h.pitchspeed, h.yawspeed, h.lat, h.lon, h.alt, h.vx, h.vy,
+                                                      h.vz, 0, 0, 0, 0, 0)
+
+    def extended_sys_state(self) -> Any:
+        return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, self.ap.landed_state())
+
+    def _normalised(self) -> list[float]:
+        v = self.ap.vehicle
+        return (v.w2_applied / v.airframe.w2_max).tolist()
+
+    def esc_telemetry(self) -> Any:
+        v = self.ap.vehicle
+        rpm = [min(65535, round(math.sqrt(max(0.0, w2)) * 60.0 / (2.0 * math.pi))) for w2 in v.w2_applied.tolist()]
+        return M.MAVLink_esc_telemetry_1_to_4_message([0] * 4, [0] * 4, [0] * 4, [0] * 4, rpm, [0] * 4)
+
+    def actuator_output_status(self) -> Any:
+        return M.MAVLink_actuator_output_status_message(self.t_us, 4, self._normalised() + [0.0] * 28)
+
+    def servo_output_raw(self) -> Any:
+        pwm = [1000 + round(1000.0 * min(1.0, max(0.0, n))) for n in self._normalised()]
+        return M.MAVLink_servo_output_raw_message(self.t_us & 0xFFFFFFFF, 0, *pwm, *([0] * 12))
+
+    def autopilot_version(self) -> Any:
+        caps = (M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+        version = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL
+        uid = 0x51414446_54430000 | self.ap.sysid  # "QADFTC" + sysid: stable per vehicle
+        return M.MAVLink_autopilot_version_message(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid,
+                                                   [0] * 18)
