@@ -529,3 +529,48 @@ def test_cli_bad_arguments(tmp_path: Path) -> None:
     assert run.returncode == 2 and "unknown mission file type '.kml'" in run.stderr
     run = quadftc("upload", "missions/square.plan", "--timeout", "0")
     assert run.returncode == 2 and "--timeout 0.0 must be > 0 s" in run.stderr
+
+
+# ------------------------------------------------------------------------------------------- the real plant
+
+
+@pytest.fixture
+def plant() -> Iterator[str]:
+    """``python -m sitl_plant`` sending to a GCS port of ours; yields the URL the ground side listens on."""
+    gcs_port, companion_port = free_udp_port(), free_udp_port()
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src"), "MAVLINK20": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "sitl_plant", "--gcs", f"udpout:127.0.0.1:{gcs_port}",
+                             "--companion", f"udpout:127.0.0.1:{companion_port}", "--log-level", "WARNING"],
+                            env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        yield f"udpin:127.0.0.1:{gcs_port}"
+        assert proc.poll() is None, f"sitl_plant exited early: {proc.stderr.read() if proc.stderr else ''}"
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)
+
+
+@pytest.mark.processes
+def test_round_trip_against_sitl_plant(plant: str, tmp_path: Path) -> None:
+    with MissionClient(plant, heartbeat_timeout_s=10.0) as c:
+        assert c.vehicle_autopilot == mavlink.MAV_AUTOPILOT_PX4
+        c.upload(SQUARE)
+        result = c.download()
+        assert mf.same_items(result.items, SQUARE)
+        # an item the file loader would refuse, sent anyway: the plant's refusal comes back in words
+        with pytest.raises(MissionRejectedError, match=r"^upload rejected by the vehicle: MAV_MISSION_UNSUPPORTED: "
+                                                       r"Command is not supported\.$"):
+            c.upload([*SQUARE[:2], replace(SQUARE[2], command=mavlink.MAV_CMD_DO_CHANGE_SPEED)])
+        assert mf.same_items(c.download().items, SQUARE)  # the refused upload left the mission as it was
+        c.clear()
+        assert c.download().items == []
+    # through the command: one format up, the other down
+    up = quadftc("upload", "missions/square.waypoints", "--connect", plant, "--verify", "--timeout", "10")
+    assert up.returncode == 0, up.stderr
+    down = quadftc("download", str(tmp_path / "got.plan"), "--connect", plant, "--timeout", "10")
+    assert down.returncode == 0, down.stderr
+    assert mf.same_items(mf.load_mission(tmp_path / "got.plan").items, SQUARE)
