@@ -219,6 +219,31 @@ def test_qgroundcontrol_null_params_are_nan() -> None:
     assert mf.dumps_plan(items).count("null") == 5 + 1  # AMSLAltAboveTerrain x5 and the yaw
 
 
+def test_qgroundcontrol_mixed_altitude_plan() -> None:
+    """As QGroundControl writes a PX4 plan: a takeoff in frame 3 with yaw null, then a waypoint whose altitude it
+    computed above terrain (AltitudeMode 3: frame 0, AMSL in params[6], the height above terrain in Altitude)."""
+    text = json.dumps({
+        "fileType": "Plan", "geoFence": {"circles": [], "polygons": [], "version": 2},
+        "groundStation": "QGroundControl", "version": 1,
+        "rallyPoints": {"points": [], "version": 2},
+        "mission": {"cruiseSpeed": 15, "firmwareType": 12, "globalPlanAltitudeMode": 3, "hoverSpeed": 5,
+                    "plannedHomePosition": [47.3977507, 8.5456074, 487.9], "vehicleType": 2, "version": 2,
+                    "items": [
+                        {"AMSLAltAboveTerrain": None, "Altitude": 16, "AltitudeMode": 1, "autoContinue": True,
+                         "command": 22, "doJumpId": 1, "frame": 3, "type": "SimpleItem",
+                         "params": [0, 0, 0, None, 47.3977507, 8.5456074, 16]},
+                        {"AMSLAltAboveTerrain": 499, "Altitude": 16, "AltitudeMode": 3, "autoContinue": True,
+                         "command": 16, "doJumpId": 2, "frame": 0, "type": "SimpleItem",
+                         "params": [0, 0, 0, None, 47.39919907, 8.54621452, 499]}]}})
+    mission = mf.loads_plan(text)
+    takeoff, wp = mission.items
+    assert (takeoff.command, takeoff.frame, takeoff.x, takeoff.y, takeoff.z) == (22, 3, 473977507, 85456074, 16.0)
+    assert math.isnan(takeoff.param4)
+    assert (wp.frame, wp.x, wp.y, wp.z) == (0, 473991991, 85462145, 499.0)
+    assert mission.home == Home(47.3977507, 8.5456074, 487.9)
+    assert mf.same_items(mf.loads_plan(mf.dumps_plan(mission.items, mission.home)).items, mission.items)
+
+
 # ------------------------------------------------------------------------------------------- bad files
 
 
@@ -288,7 +313,8 @@ PLAN_CASES = {
     "bool command": (_set_item(0, "command", True), r"items\[0\]: command = True must be an integer"),
     "autoContinue 1": (_set_item(0, "autoContinue", 1), r"items\[0\]: autoContinue = 1 must be true or false"),
     "altitude copy differs": (_set_item(1, "Altitude", 5), r"items\[1\]: Altitude = 5 differs from params\[6\] = 2"),
-    "terrain altitude mode": (_set_item(1, "AltitudeMode", 4), r"items\[1\]: AltitudeMode = 4 does not match frame 6"),
+    "terrain altitude mode": (_set_item(1, "AltitudeMode", 4),
+                              r"items\[1\]: AltitudeMode = 4 does not match frame 6; allowed 1 "),
     "empty mission": (lambda d: d["mission"].__setitem__("items", []), r"bad\.plan: the mission is empty"),
     "wrong file type": (lambda d: d.__setitem__("fileType", "GeoFence"), r"fileType = 'GeoFence', expected 'Plan'"),
     "mission version 3": (lambda d: d["mission"].__setitem__("version", 3), r"mission: version = 3 is not supp"),

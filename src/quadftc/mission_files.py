@@ -59,6 +59,7 @@ PLAN_HOVER_SPEED = 5.0
 # QGroundControlQmlGlobal::AltitudeFrame: the "AltitudeMode" of a SimpleItem.
 ALTITUDE_MODE_RELATIVE = 1
 ALTITUDE_MODE_ABSOLUTE = 2
+ALTITUDE_MODE_CALC_ABOVE_TERRAIN = 3  # frame 0 with the AMSL altitude QGroundControl computed from terrain
 
 _COMMAND_NAMES = {16: "MAV_CMD_NAV_WAYPOINT", 21: "MAV_CMD_NAV_LAND", 22: "MAV_CMD_NAV_TAKEOFF"}
 _FRAME_NAMES = {0: "MAV_FRAME_GLOBAL", 3: "MAV_FRAME_GLOBAL_RELATIVE_ALT", 5: "MAV_FRAME_GLOBAL_INT",
@@ -299,17 +300,20 @@ def _plan_item(path: str, index: int, raw: Any) -> MissionItem:
     lat = _plan_degrees(where, params[4], "params[4] (latitude)", 90)
     lon = _plan_degrees(where, params[5], "params[5] (longitude)", 180)
     alt = number(6, "altitude m", False)
-    if "Altitude" in raw:
-        # QGroundControl keeps its own copy of the altitude; if the two disagree the file was edited by hand.
+    mode = raw.get("AltitudeMode")
+    if mode is not None:
+        allowed = (ALTITUDE_MODE_RELATIVE,) if frame in RELATIVE_FRAMES else (ALTITUDE_MODE_ABSOLUTE,
+                                                                             ALTITUDE_MODE_CALC_ABOVE_TERRAIN)
+        if mode not in allowed:
+            raise where.error("AltitudeMode", f"= {mode!r} does not match frame {frame}; allowed "
+                              f"{' or '.join(map(str, allowed))} (1 relative for frames 3/6; 2 absolute or "
+                              "3 calculated above terrain for frames 0/5)")
+    if "Altitude" in raw and mode != ALTITUDE_MODE_CALC_ABOVE_TERRAIN:
+        # QGroundControl keeps its own copy of the altitude (above terrain in mode 3, so not comparable there);
+        # if the two disagree the file was edited by hand and it is unclear which one is meant.
         a = raw["Altitude"]
         if isinstance(a, bool) or not isinstance(a, int | Decimal) or float(np.float32(float(a))) != alt:
             raise where.error("Altitude", f"= {a!r} differs from params[6] = {_f32_text(alt)}")
-    if "AltitudeMode" in raw:
-        mode = raw["AltitudeMode"]
-        expected = ALTITUDE_MODE_RELATIVE if frame in RELATIVE_FRAMES else ALTITUDE_MODE_ABSOLUTE
-        if mode != expected:
-            raise where.error("AltitudeMode", f"= {mode!r} does not match frame {frame}; expected {expected} "
-                              "(1 relative for frames 3/6, 2 absolute for frames 0/5)")
     item = MissionItem(seq=index, command=command, frame=frame, param1=p1, param2=p2, param3=p3, param4=p4,
                        x=lat, y=lon, z=alt, autocontinue=int(raw["autoContinue"]), current=0)
     return _final_check(where, item)
