@@ -1,0 +1,114 @@
+"""``companion``: the controller daemon (``python -m companion`` works too)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import sys
+from typing import TYPE_CHECKING
+
+from companion.controller import LAWS, ControllerConfig
+from companion.gains import GainsError, pid_presets
+from companion.reference import REFERENCE_MODES
+from quadrotor.airframe import AirframeError, preset_names
+from quadrotor.geodetic import Home
+from quadrotor.wire import STATE_SOURCES
+
+if TYPE_CHECKING:
+    from companion.daemon import CompanionConfig
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="companion",
+        description="The companion computer: reads the vehicle's state over MAVLink, follows the mission the vehicle "
+                    "holds, runs CISMC or PID through the paper's actuator filter and answers each state with motor "
+                    "commands (HIL_ACTUATOR_CONTROLS, lockstep). Optional MQTT telemetry, events and commands.")
+    p.add_argument("--connect", default="udpin:0.0.0.0:14540", metavar="URL",
+                   help="vehicle link: udpin:HOST:PORT, udp:HOST:PORT or udpout:HOST:PORT [udpin:0.0.0.0:14540]")
+    p.add_argument("--target-system", type=int, default=1, metavar="ID", help="the vehicle's system id [1]")
+    p.add_argument("--target-component", type=int, default=1, metavar="ID",
+                   help="the autopilot's component id [1]")
+    g = p.add_argument_group("control")
+    g.add_argument("--controller", default="cismc", help=f"control law: {', '.join(LAWS)} [cismc]")
+    g.add_argument("--gains", default=None, metavar="PATH",
+                   help="gains YAML for the chosen law [configs/controllers/<law>.yaml]")
+    g.add_argument("--pid-preset", default="per-degree",
+                   help=f"reading of Table 4's PID gains: {', '.join(pid_presets())} [per-degree]")
+    g.add_argument("--reference", default="ramp", help=f"how Table 3 moves between its points: "
+                   f"{', '.join(REFERENCE_MODES)} [ramp]")
+    g.add_argument("--yaw-inversion", default="desired", help="yaw used to invert Eq. (4): desired, measured "
+                   "[desired]")
+    g.add_argument("--filter-tau", type=float, default=50.0, metavar="1/S",
+                   help="actuator saturation filter bandwidth [50]")
+    g.add_argument("--airframe", default="paper",
+                   help=f"the nominal model the controller knows: {', '.join(preset_names())} or a YAML path "
+                        "[paper]")
+    g.add_argument("--state-source", default="standard",
+                   help=f"state messages to fly on: {', '.join(STATE_SOURCES)} (standard = ATTITUDE + "
+                        "LOCAL_POSITION_NED, hil = HIL_STATE_QUATERNION) [standard]")
+    g.add_argument("--rate", type=float, default=250.0, metavar="HZ",
+                   help="control rate; must match the vehicle's state rate [250]")
+    g.add_argument("--home", default=None, metavar="LAT,LON,ALT",
+                   help="home for the mission's lat/lon, degrees and metres AMSL [47.397742,8.545594,488]")
+    g.add_argument("--link-timeout", type=float, default=3.0, metavar="S",
+                   help="no vehicle heartbeat for this long = vehicle lost [3]")
+    g = p.add_argument_group("MQTT (optional; the vehicle flies without a broker)")
+    g.add_argument("--mqtt", default=None, metavar="URL", help="broker: mqtt://[user:pass@]host[:port] or mqtts://")
+    g.add_argument("--mqtt-ca", default=None, metavar="PATH", help="CA certificate file (turns TLS on)")
+    g.add_argument("--mqtt-cert", default=None, metavar="PATH", help="client certificate (with --mqtt-key)")
+    g.add_argument("--mqtt-key", default=None, metavar="PATH", help="client private key")
+    g.add_argument("--mqtt-insecure", action="store_true", help="TLS without certificate/host name checks")
+    g.add_argument("--mqtt-client-id", default=None, metavar="ID", help="MQTT client id [random]")
+    g.add_argument("--telemetry-rate", type=float, default=20.0, metavar="HZ", help="telemetry rate, wall clock [20]")
+    g = p.add_argument_group("output")
+    g.add_argument("--record", default=None, metavar="PATH", help="write the full-rate controller record CSV")
+    g.add_argument("--stats", default=None, metavar="PATH", help="write loop statistics JSON at exit")
+    g.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="[INFO]")
+    return p
+
+
+def config_from_args(a: argparse.Namespace) -> CompanionConfig:
+    from companion.daemon import CompanionConfig
+    from companion.mqtt_bridge import MqttConfig
+
+    if a.controller not in LAWS:
+        raise ValueError(f"--controller {a.controller!r} is not known; allowed: {', '.join(LAWS)}")
+    gains = {"cismc_gains": a.gains} if a.controller == "cismc" else {"pid_gains": a.gains}
+    ctl = ControllerConfig(law=a.controller, pid_preset=a.pid_preset, reference=a.reference,
+                           yaw_for_inversion=a.yaw_inversion, filter_tau=a.filter_tau, **gains)
+    mqtt = None
+    if a.mqtt:
+        mqtt = MqttConfig.from_url(a.mqtt, ca_file=a.mqtt_ca, cert_file=a.mqtt_cert, key_file=a.mqtt_key,
+                                   tls_insecure=a.mqtt_insecure, client_id=a.mqtt_client_id)
+    home = Home.parse(a.home) if a.home else Home()
+    return CompanionConfig(connect=a.connect, controller=ctl, airframe=a.airframe, state_source=a.state_source,
+                           target_system=a.target_system, target_component=a.target_component, home=home,
+                           rate_hz=a.rate, record=a.record, stats_path=a.stats, mqtt=mqtt,
+                           telemetry_rate_hz=a.telemetry_rate, link_timeout_s=a.link_timeout)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(asctime)s companion %(levelname)s %(message)s")
+    from companion.daemon import Companion
+    from companion.link import LinkError
+
+    try:
+        cfg = config_from_args(args)
+        companion = Companion(cfg)
+        # validate gains and presets now, not at the first switch
+        from companion.gains import load_pid_gains
+        load_pid_gains(cfg.controller.pid_preset, cfg.controller.pid_gains)
+    except (ValueError, GainsError, AirframeError) as exc:
+        print(f"companion: {exc}", file=sys.stderr)
+        return 2
+    try:
+        asyncio.run(companion.run())
+    except LinkError as exc:
+        print(f"companion: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        pass
+    return 0

@@ -1,0 +1,117 @@
+"""The JSON commands taken on ``quadftc/<sysid>/cmd``, validated before anything acts on them.
+
+A command that does not validate raises :class:`CommandError` naming the bad field and what is allowed; the daemon
+turns it into an ``error`` event and changes nothing else. See docs/companion.md for the schema.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from companion.controller import LAWS
+
+FAULT_KINDS = ("hard-over", "loss-of-effectiveness")
+COMMANDS = ("inject_fault", "clear_fault", "set_controller", "disarm")
+MAX_PAYLOAD = 4096
+
+
+class CommandError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class InjectFault:
+    motor: int
+    gamma: float
+    onset_s: float | None  # None: now (the current mission time)
+    kind: str = "hard-over"
+
+
+@dataclass(frozen=True)
+class ClearFault:
+    pass
+
+
+@dataclass(frozen=True)
+class SetController:
+    law: str
+    pid_preset: str | None = None
+
+
+@dataclass(frozen=True)
+class Disarm:
+    force: bool = False
+
+
+Command = InjectFault | ClearFault | SetController | Disarm
+
+
+def _number(d: dict[str, Any], key: str, lo: float, hi: float) -> float:
+    v = d[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+        raise CommandError(f"{key} = {v!r} must be a finite number in [{lo:g}, {hi:g}]")
+    if not lo <= float(v) <= hi:
+        raise CommandError(f"{key} = {v!r} is out of range; allowed [{lo:g}, {hi:g}]")
+    return float(v)
+
+
+def _only(d: dict[str, Any], allowed: set[str]) -> None:
+    extra = sorted(set(d) - allowed - {"cmd", "id"})
+    if extra:
+        raise CommandError(f"unknown field(s) {', '.join(extra)} for {d['cmd']!r}; allowed: "
+                           f"{', '.join(sorted(allowed)) or 'none'}")
+
+
+def parse_command(payload: bytes | str) -> tuple[Command, object]:
+    """(command, the request's optional ``id``, echoed in the answer event)."""
+    if isinstance(payload, bytes):
+        if len(payload) > MAX_PAYLOAD:
+            raise CommandError(f"command of {len(payload)} bytes is too long; allowed {MAX_PAYLOAD}")
+        try:
+            payload = payload.decode("utf-8")
+        except UnicodeDecodeError:
+            raise CommandError("command is not UTF-8 text") from None
+    try:
+        d = json.loads(payload)
+    except json.JSONDecodeError as exc:
+        raise CommandError(f"command is not valid JSON: {exc}") from None
+    if not isinstance(d, dict):
+        raise CommandError(f"command must be a JSON object, got {type(d).__name__}")
+    cmd = d.get("cmd")
+    if cmd not in COMMANDS:
+        raise CommandError(f"cmd = {cmd!r} is not known; allowed: {', '.join(COMMANDS)}")
+    ident = d.get("id")
+    if cmd == "inject_fault":
+        _only(d, {"motor", "gamma", "onset_s", "kind"})
+        for key in ("motor", "gamma"):
+            if key not in d:
+                raise CommandError(f"inject_fault needs {key!r}")
+        m = d["motor"]
+        if isinstance(m, bool) or not isinstance(m, int) or m not in (1, 2, 3, 4):
+            raise CommandError(f"motor = {m!r} is out of range; allowed 1, 2, 3, 4")
+        gamma = _number(d, "gamma", 0.0, 1.0)
+        onset = _number(d, "onset_s", 0.0, 1e6) if d.get("onset_s") is not None else None
+        kind = d.get("kind", "hard-over")
+        if kind not in FAULT_KINDS:
+            raise CommandError(f"kind = {kind!r} is not known; allowed: {', '.join(FAULT_KINDS)}")
+        return InjectFault(m, gamma, onset, kind), ident
+    if cmd == "clear_fault":
+        _only(d, set())
+        return ClearFault(), ident
+    if cmd == "set_controller":
+        _only(d, {"law", "pid_preset"})
+        law = d.get("law")
+        if law not in LAWS:
+            raise CommandError(f"law = {law!r} is not known; allowed: {', '.join(LAWS)}")
+        preset = d.get("pid_preset")
+        if preset is not None and not isinstance(preset, str):
+            raise CommandError(f"pid_preset = {preset!r} must be a string")
+        return SetController(law, preset), ident
+    _only(d, {"force"})
+    force = d.get("force", False)
+    if not isinstance(force, bool):
+        raise CommandError(f"force = {force!r} must be true or false")
+    return Disarm(force), ident

@@ -1,0 +1,534 @@
+"""The companion daemon: vehicle state in, motor commands out, mission following, MQTT telemetry and commands.
+
+One asyncio loop owns everything (``async with`` for the link, the record and the broker connection; every task
+is cancelled and awaited at shutdown). The control path runs inside the link's datagram callback: state decoded
+-> lockstep rules -> controller -> ``HIL_ACTUATOR_CONTROLS`` sent, with no await in between, so nothing else
+(MQTT, downloads, telemetry) can make an answer wait for more than one callback.
+
+What the companion watches on the vehicle (documented in docs/companion.md):
+- ``HEARTBEAT`` of the target system/component: armed (``MAV_MODE_FLAG_SAFETY_ARMED``) and PX4 custom mode
+  AUTO.MISSION; both together (and a downloaded mission) mean "fly". No heartbeat for ``link_timeout_s`` means
+  the vehicle is lost; the next heartbeat is a (re)connection.
+- Mission download (the vehicle owns the mission and its progress): at every (re)connection, at every arming
+  (so the mission flown is always the one on the vehicle when it was armed; until it is in, the answers say
+  "not flying" and a lockstep plant waits), when ``MISSION_CURRENT.total`` differs from the mission held, when a
+  ``MISSION_ACK`` arrives outside a download, and when the vehicle announces an accepted upload in
+  ``STATUSTEXT`` ("mission: N items accepted").
+- ``MISSION_ITEM_REACHED``, ``STATUSTEXT`` (crash, failsafe, fault onset), ``PARAM_VALUE``, ``COMMAND_ACK``:
+  passed on as MQTT events.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import math
+import signal
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from companion.commands import ClearFault, CommandError, Disarm, InjectFault, SetController, parse_command
+from companion.controller import O_PHID, O_REF, O_THETAD, O_UCMD, O_USAT, O_W2, Controller, ControllerConfig
+from companion.link import MavLink
+from companion.lockstep import N_CONTROLS, LockstepResponder
+from companion.mav import (
+    ARMED,
+    COMPANION_COMPONENT_ID,
+    LOCKSTEP_FLAG,
+    mavlink,
+    px4_mode_is_mission,
+)
+from companion.mission_download import MissionDownloader, MissionDownloadError
+from companion.mqtt_bridge import MqttBridge, MqttConfig
+from companion.record import FlightRecord
+from companion.state_input import MeasuredState, StateAssembler
+from companion.stats import LoopStats
+from quadrotor.airframe import load_airframe
+from quadrotor.geodetic import Home
+from quadrotor.mission import MissionError, MissionItem, Schedule, schedule_from_items
+from quadrotor.wire import STATE_SOURCES, decode_hil
+
+log = logging.getLogger("companion")
+
+DEFAULT_CONNECT = "udpin:0.0.0.0:14540"
+FAULT_KIND_PARAM = {"hard-over": 0, "loss-of-effectiveness": 1}
+FAULT_PARAMS = ("SIM_FAULT_KIND", "SIM_FAULT_GAMMA", "SIM_FAULT_T", "SIM_FAULT_MOT")
+PARAM_TIMEOUT_S = 0.5
+PARAM_RETRIES = 3
+DOWNLOAD_RETRY_S = 1.0
+FORCE_DISARM = 21196.0
+STATUSTEXT_LEN = 50  # PX4/ArduPilot magic number for MAV_CMD_COMPONENT_ARM_DISARM param2
+
+
+class CompanionConfigError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class CompanionConfig:
+    connect: str = DEFAULT_CONNECT
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    airframe: str = "paper"  # the nominal model the controller knows
+    state_source: str = "standard"
+    target_system: int = 1
+    target_component: int = 1
+    home: Home = field(default_factory=Home)
+    rate_hz: float = 250.0
+    record: str | None = None
+    stats_path: str | None = None
+    mqtt: MqttConfig | None = None
+    telemetry_rate_hz: float = 20.0
+    link_timeout_s: float = 3.0
+
+    def __post_init__(self) -> None:
+        if self.state_source not in STATE_SOURCES:
+            raise CompanionConfigError(f"state source {self.state_source!r} is not known; allowed: "
+                                       f"{', '.join(STATE_SOURCES)}")
+        if not 1 <= self.target_system <= 255:
+            raise CompanionConfigError(f"target system {self.target_system} is out of range; allowed 1-255")
+        if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 10000.0):
+            raise CompanionConfigError(f"control rate {self.rate_hz!r} Hz is out of range; allowed [1, 10000]")
+        period_us = 1e6 / self.rate_hz
+        if abs(period_us - round(period_us)) > 1e-9:
+            raise CompanionConfigError(f"control rate {self.rate_hz!r} Hz gives a period of {period_us} us; it must "
+                                       "be a whole number of microseconds (e.g. 100, 200, 250, 400, 500, 1000 Hz)")
+        if not (math.isfinite(self.telemetry_rate_hz) and 0.1 <= self.telemetry_rate_hz <= 1000.0):
+            raise CompanionConfigError(f"telemetry rate {self.telemetry_rate_hz!r} Hz is out of range; "
+                                       "allowed [0.1, 1000]")
+        if not self.link_timeout_s > 0:
+            raise CompanionConfigError(f"link timeout {self.link_timeout_s!r} s must be > 0")
+
+    @property
+    def period_us(self) -> int:
+        return round(1e6 / self.rate_hz)
+
+
+def _placeholder_schedule() -> Schedule:
+    return Schedule(np.zeros(1), np.zeros((1, 3)), np.zeros(1))
+
+
+def _text(v: Any) -> str:
+    return (v.decode("ascii", "replace") if isinstance(v, bytes) else str(v)).rstrip("\x00")
+
+
+class Companion:
+    def __init__(self, cfg: CompanionConfig) -> None:
+        self.cfg = cfg
+        self.airframe = load_airframe(cfg.airframe)
+        self.dt = cfg.period_us * 1e-6
+        self.stats = LoopStats(self.dt)
+        self.assembler = StateAssembler(cfg.state_source, cfg.home)
+        self.responder = LockstepResponder(self._make_controller(cfg.controller, _placeholder_schedule()), self.stats)
+        self.link: MavLink | None = None
+        self.downloader: MissionDownloader | None = None
+        self.mqtt: MqttBridge | None = None
+        self.stop_event = asyncio.Event()
+        # vehicle, as its heartbeat shows it
+        self.vehicle_seen = False
+        self.vehicle_lost = False
+        self.last_heartbeat = -math.inf
+        self.armed = False
+        self.mode_mission = False
+        self.flying = False
+        self.stopping = False
+        # mission
+        self.items: list[MissionItem] | None = None
+        self.schedule: Schedule | None = None
+        self.mission_ready = False  # a mission downloaded since the last (re)connection / arming
+        self.mission_current = (0, 0)
+        self._download_wanted = asyncio.Event()
+        self.downloads = 0
+        # last state and what went back
+        self.last_state: MeasuredState | None = None
+        self._last_state_wall = 0.0
+        self.fault: dict[str, float] = {}
+        self._param_waiters: dict[str, asyncio.Future[float]] = {}
+        self._tasks: set[asyncio.Task[Any]] = set()
+        self._chunks: dict[int, dict[int, str]] = {}
+        self._act = mavlink.MAVLink_hil_actuator_controls_message
+
+    # ------------------------------------------------------------------------------------------------ setup
+    def _make_controller(self, config: ControllerConfig, schedule: Schedule) -> Controller:
+        return Controller(self.airframe, schedule, config, dt=self.dt)
+
+    def warm_up(self) -> None:
+        """Run the compiled kernels once (numba loads or compiles them on first call), so the first state of a
+        flight is not answered hundreds of milliseconds late."""
+        ctl = self._make_controller(self.controller.config, _placeholder_schedule())
+        xm = np.zeros(12)
+        xm[10] = 0.01
+        ctl.update(0.0, xm)
+        StateAssembler("standard", self.cfg.home).feed_values(0, (0.0,) * 6, (0.0,) * 6)
+        if self.cfg.state_source == "hil":
+            from quadrotor.wire import encode_hil
+
+            decode_hil(encode_hil(np.zeros(12), self.cfg.home), self.cfg.home)
+        self.stats.reset_compute()
+
+    @property
+    def controller(self) -> Controller:
+        return self.responder.controller
+
+    async def run(self) -> None:
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, self.stop_event.set)
+        self.warm_up()
+        try:
+            async with contextlib.AsyncExitStack() as stack:
+                if self.cfg.record:
+                    self.responder.record = stack.enter_context(FlightRecord(self.cfg.record))
+                link = MavLink(self.cfg.connect, self.cfg.target_system, COMPANION_COMPONENT_ID, self._on_message,
+                               vehicle_system=self.cfg.target_system)
+                self.link = await stack.enter_async_context(link)
+                self.downloader = MissionDownloader(self.link.send, self.cfg.target_system,
+                                                    self.cfg.target_component)
+                if self.cfg.mqtt is not None:
+                    self.mqtt = MqttBridge(self.cfg.mqtt, self.cfg.target_system, self._on_command)
+                log.info("companion on %s (%s, %s state, %g Hz), waiting for system %d", self.cfg.connect,
+                         self.cfg.controller.law, self.cfg.state_source, self.cfg.rate_hz, self.cfg.target_system)
+                async with asyncio.TaskGroup() as tg:
+                    workers = [tg.create_task(self._heartbeat_loop()), tg.create_task(self._download_loop())]
+                    if self.mqtt is not None:
+                        workers.append(tg.create_task(self.mqtt.run()))
+                        workers.append(tg.create_task(self._telemetry_loop()))
+                    await self.stop_event.wait()
+                    await self._shutdown()
+                    for t in [*workers, *self._tasks]:
+                        t.cancel()
+        finally:
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                with contextlib.suppress(NotImplementedError, RuntimeError):
+                    loop.remove_signal_handler(sig)
+            self._write_stats()
+
+    async def _shutdown(self) -> None:
+        """Motors to zero first, then the record and the last events out."""
+        self.stopping = True
+        self.flying = False
+        st = self.last_state
+        self._send_controls(st.t_us if st is not None else 0, (0.0,) * N_CONTROLS, 0)
+        if self.responder.record is not None:
+            self.responder.record.flush()
+        self.event("stopping", **self.stats.as_dict())
+        if self.mqtt is not None:
+            await self.mqtt.flush()
+        log.info("stopped: %s", json.dumps(self.stats.as_dict()))
+
+    def _write_stats(self) -> None:
+        if not self.cfg.stats_path:
+            return
+        data: dict[str, Any] = {"loop": self.stats.as_dict(), "stale_states": self.responder.stale,
+                                "downloads": self.downloads, "switches": self.responder.switch_log,
+                                "clip_counts": self.controller.clip_counts}
+        if self.link is not None:
+            data["link"] = asdict(self.link.stats)
+        if self.mqtt is not None:
+            data["mqtt"] = asdict(self.mqtt.stats)
+        Path(self.cfg.stats_path).write_text(json.dumps(data, indent=2) + "\n")
+
+    def _spawn(self, coro: Any) -> None:
+        task = asyncio.get_running_loop().create_task(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    # ------------------------------------------------------------------------------------------------ events
+    def event(self, name: str, **fields: Any) -> None:
+        st = self.last_state
+        payload = {"event": name, "t": st.t if st is not None else None, "wall_time": time.time(), **fields}
+        level = logging.WARNING if name in ("error", "crash", "failsafe") else logging.INFO
+        log.log(level, "event %s %s", name, {k: v for k, v in fields.items()})
+        if self.mqtt is not None:
+            try:
+                self.mqtt.publish_event(payload)
+            except (TypeError, ValueError):  # a non-finite number: publish what can be published
+                self.mqtt.publish_event({"event": name, "wall_time": time.time(), "detail": repr(fields)})
+
+    # ------------------------------------------------------------------------------------------------ MAVLink in
+    def _on_message(self, msg: Any, t_recv: float) -> None:
+        if msg.get_srcSystem() != self.cfg.target_system:
+            return
+        kind = msg.get_type()
+        if kind in ("ATTITUDE", "LOCAL_POSITION_NED", "HIL_STATE_QUATERNION"):
+            state = self.assembler.feed(msg)
+            if state is not None:
+                self._on_state(state, t_recv)
+            return
+        if kind == "HEARTBEAT":
+            if msg.get_srcComponent() == self.cfg.target_component and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID:
+                self._on_heartbeat(msg)
+            return
+        if self.downloader is not None and self.downloader.feed(msg):
+            return
+        if kind == "MISSION_CURRENT":
+            self.mission_current = (int(msg.seq), int(msg.total))
+            if self.items is not None and msg.total != len(self.items):
+                self._want_download("MISSION_CURRENT.total changed")
+        elif kind == "MISSION_ITEM_REACHED":
+            self.event("mission_item_reached", seq=int(msg.seq))
+        elif kind == "MISSION_ACK":
+            self._want_download("MISSION_ACK outside a download")
+        elif kind == "STATUSTEXT":
+            self._on_statustext(msg)
+        elif kind == "PARAM_VALUE":
+            name = _text(msg.param_id)
+            if name.startswith("SIM_FAULT_"):
+                self.fault[name] = float(msg.param_value)
+            fut = self._param_waiters.pop(name, None)
+            if fut is not None and not fut.done():
+                fut.set_result(float(msg.param_value))
+            self.event("param_value", name=name, value=float(msg.param_value))
+        elif kind == "COMMAND_ACK":
+            self.event("command_ack", command=int(msg.command), result=int(msg.result))
+
+    def _on_statustext(self, msg: Any) -> None:
+        text = _text(msg.text)
+        ident = int(getattr(msg, "id", 0))
+        if ident:  # MAVLink 2 chunking: same id, chunk_seq 0.., the last chunk shorter than 50 characters
+            parts = self._chunks.setdefault(ident, {})
+            parts[int(msg.chunk_seq)] = text
+            if len(text) == STATUSTEXT_LEN:
+                return
+            del self._chunks[ident]
+            text = "".join(parts[i] for i in sorted(parts))
+            while len(self._chunks) > 8:
+                del self._chunks[min(self._chunks)]
+        low = text.lower()
+        if low.startswith("crash"):
+            name = "crash"
+        elif low.startswith("failsafe"):
+            name = "failsafe"
+        elif low.startswith("fault") and "active" in low:
+            name = "fault_onset"
+        else:
+            name = "statustext"
+        if low.startswith("mission") and "accepted" in low:
+            self._want_download("the vehicle accepted a new mission")
+        self.event(name, text=text, severity=int(msg.severity))
+
+    def _on_heartbeat(self, msg: Any) -> None:
+        now = time.monotonic()
+        if not self.vehicle_seen or self.vehicle_lost:
+            self.vehicle_seen = True
+            self.vehicle_lost = False
+            self.mission_ready = False
+            self.event("connected", system=self.cfg.target_system, autopilot=int(msg.autopilot),
+                       vehicle_type=int(msg.type))
+            self._want_download("vehicle connected")
+        self.last_heartbeat = now
+        armed = bool(msg.base_mode & ARMED)
+        if armed and not self.armed:
+            self.mission_ready = False
+            self.event("armed")
+            self._want_download("vehicle armed")
+        elif not armed and self.armed:
+            self.event("disarmed")
+            if self.responder.record is not None:
+                self.responder.record.flush()
+        self.armed = armed
+        self.mode_mission = px4_mode_is_mission(int(msg.custom_mode))
+        self._update_flying()
+
+    def _update_flying(self) -> None:
+        flying = (self.armed and self.mode_mission and self.mission_ready and self.schedule is not None
+                  and not self.stopping and not self.vehicle_lost)
+        if flying == self.flying:
+            return
+        self.flying = flying
+        if flying:
+            self.responder.start_mission()
+            self.event("mission_started", controller=self.controller.config.law)
+            st = self.last_state
+            # The plant sends the first state of a mission just before the heartbeat that says AUTO.MISSION; answer
+            # it now instead of after the plant's resend timeout.
+            if st is not None and st.t_us == 0 and time.monotonic() - self._last_state_wall < 0.2:
+                self._on_state(st, time.perf_counter())
+        else:
+            self.event("mission_stopped")
+            if self.responder.record is not None:
+                self.responder.record.flush()
+
+    def _on_state(self, state: MeasuredState, t_recv: float) -> None:
+        self.last_state = state
+        self._last_state_wall = time.monotonic()
+        answer = self.responder.answer(state, self.flying)
+        if answer is None:
+            return
+        controls, mode = answer
+        self._send_controls(state.t_us, controls, mode)
+        self.stats.add_answer(time.perf_counter() - t_recv)
+
+    def _send_controls(self, t_us: int, controls: tuple[float, ...], mode: int) -> None:
+        if self.link is not None:
+            self.link.send(self._act(t_us, controls, mode, LOCKSTEP_FLAG))
+
+    # ------------------------------------------------------------------------------------------------ tasks
+    async def _heartbeat_loop(self) -> None:
+        """Our own 1 Hz HEARTBEAT (an onboard controller) and the vehicle-lost watchdog."""
+        while True:
+            if self.link is not None:
+                self.link.send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                                 mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                                 mavlink.MAV_STATE_ACTIVE, 3))
+            if self.vehicle_seen and not self.vehicle_lost and \
+                    time.monotonic() - self.last_heartbeat > self.cfg.link_timeout_s:
+                self.vehicle_lost = True
+                self.armed = False
+                self._update_flying()
+                self.event("disconnected", after_s=self.cfg.link_timeout_s)
+            await asyncio.sleep(min(1.0, self.cfg.link_timeout_s / 3.0))
+
+    def _want_download(self, why: str) -> None:
+        log.debug("mission download wanted: %s", why)
+        self._download_wanted.set()
+
+    async def _download_loop(self) -> None:
+        while True:
+            await self._download_wanted.wait()
+            self._download_wanted.clear()
+            if not self.vehicle_seen or self.vehicle_lost or self.downloader is None:
+                continue
+            try:
+                items = await self.downloader.download()
+                if not items:
+                    raise MissionError("the vehicle holds no mission")
+                schedule = schedule_from_items(items, self.cfg.home)
+            except (MissionDownloadError, MissionError) as exc:
+                self.event("error", source="mission", message=str(exc))
+                await asyncio.sleep(DOWNLOAD_RETRY_S)
+                self._download_wanted.set()
+                continue
+            self.downloads += 1
+            changed = self.items != items
+            self.items, self.schedule = items, schedule
+            if changed:
+                self.controller.set_schedule(schedule)
+            self.mission_ready = True
+            self.event("mission_downloaded", count=len(items), end_time_s=schedule.end_time, changed=changed)
+            self._update_flying()
+
+    async def _telemetry_loop(self) -> None:
+        period = 1.0 / self.cfg.telemetry_rate_hz
+        loop = asyncio.get_running_loop()
+        next_t = loop.time()
+        while True:
+            next_t += period
+            now = loop.time()
+            if next_t < now:  # a stall: do not burst to catch up
+                next_t = now + period
+            await asyncio.sleep(next_t - now)
+            if self.mqtt is not None and self.mqtt.connected and self.last_state is not None:
+                with contextlib.suppress(ValueError):  # a non-finite value (a diverged state): skip this sample
+                    self.mqtt.publish_telemetry(self.telemetry())
+
+    def telemetry(self) -> dict[str, Any]:
+        st = self.last_state
+        assert st is not None
+        x = st.xm.tolist()
+        out = self.responder.output.tolist()
+        ctl = self.controller
+        w2_max = self.airframe.w2_max
+        ref = out[O_REF:O_REF + 10]
+        return {
+            "t": st.t, "t_us": st.t_us, "wall_time": time.time(),
+            "position": [x[6], x[8], x[10]], "velocity": [x[7], x[9], x[11]],
+            "attitude": [x[0], x[2], x[4]], "rates": [x[1], x[3], x[5]],
+            "reference": {"position": ref[0:3], "velocity": ref[3:6], "acceleration": ref[6:9], "psi": ref[9],
+                          "phi_d": out[O_PHID], "theta_d": out[O_THETAD]},
+            "u_cmd": out[O_UCMD:O_UCMD + 4], "u": out[O_USAT:O_USAT + 4],
+            "w2": out[O_W2:O_W2 + 4], "w2_normalised": [v / w2_max for v in out[O_W2:O_W2 + 4]],
+            "fault": self.fault_state(st.t),
+            "controller": {"law": ctl.config.law, "pid_preset": ctl.config.pid_preset,
+                           "reference": ctl.config.reference},
+            "armed": self.armed, "flying": self.flying,
+            "mission": {"current": self.mission_current[0], "total": self.mission_current[1],
+                        "items": len(self.items) if self.items is not None else None},
+            "loop": self.stats.as_dict(),
+        }
+
+    def fault_state(self, t: float) -> dict[str, Any]:
+        f = self.fault
+        motor = int(f.get("SIM_FAULT_MOT", 0))
+        kind = "hard-over" if int(f.get("SIM_FAULT_KIND", 0)) == 0 else "loss-of-effectiveness"
+        onset = f.get("SIM_FAULT_T")
+        gamma = f.get("SIM_FAULT_GAMMA", 0.0)
+        return {"known": bool(f), "motor": motor, "kind": kind if motor else "none", "gamma": gamma,
+                "onset_s": onset, "active": bool(motor and gamma > 0 and onset is not None and t >= onset)}
+
+    # ------------------------------------------------------------------------------------------------ commands
+    def _on_command(self, payload: bytes) -> None:
+        try:
+            cmd, ident = parse_command(payload)
+        except CommandError as exc:
+            self.event("error", source="command", message=str(exc),
+                       payload=payload[:200].decode("utf-8", "replace"))
+            return
+        try:
+            if isinstance(cmd, InjectFault):
+                onset = cmd.onset_s if cmd.onset_s is not None else (self.last_state.t if self.last_state else 0.0)
+                values = {"SIM_FAULT_KIND": float(FAULT_KIND_PARAM[cmd.kind]), "SIM_FAULT_GAMMA": cmd.gamma,
+                          "SIM_FAULT_T": onset, "SIM_FAULT_MOT": float(cmd.motor)}
+                self._spawn(self._set_params(values, "fault_injected", ident))
+            elif isinstance(cmd, ClearFault):
+                self._spawn(self._set_params({"SIM_FAULT_MOT": 0.0}, "fault_cleared", ident))
+            elif isinstance(cmd, SetController):
+                self.switch_controller(cmd.law, cmd.pid_preset, ident)
+            elif isinstance(cmd, Disarm):
+                self._send_command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0,
+                                        FORCE_DISARM if cmd.force else 0.0)
+                self.event("disarm_requested", force=cmd.force, id=ident)
+        except (ValueError, OSError) as exc:
+            self.event("error", source="command", message=str(exc), id=ident)
+
+    def switch_controller(self, law: str, pid_preset: str | None = None, ident: object = None) -> None:
+        old = self.controller.config
+        config = replace(old, law=law, pid_preset=pid_preset or old.pid_preset)
+        new = self._make_controller(config, self.controller.schedule)  # raises ValueError for a bad preset
+        if self.flying:
+            self.responder.request_switch(new)
+        else:
+            self.responder.controller = new
+        self.event("controller_switched", law=law, pid_preset=config.pid_preset, previous=old.law,
+                   in_flight=self.flying, bumpless=self.flying, id=ident)
+
+    def _send_command_long(self, command: int, *params: float) -> None:
+        p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
+        if self.link is not None:
+            self.link.send(mavlink.MAVLink_command_long_message(self.cfg.target_system, self.cfg.target_component,
+                                                                command, 0, *p))
+
+    async def _set_params(self, values: dict[str, float], done_event: str, ident: object) -> None:
+        """PARAM_SET each value in order, re-sent until the vehicle's PARAM_VALUE confirms it (param protocol)."""
+        loop = asyncio.get_running_loop()
+        confirmed: dict[str, float] = {}
+        for name, value in values.items():
+            for _attempt in range(PARAM_RETRIES):
+                fut: asyncio.Future[float] = loop.create_future()
+                self._param_waiters[name] = fut
+                if self.link is not None:
+                    self.link.send(mavlink.MAVLink_param_set_message(self.cfg.target_system,
+                                                                     self.cfg.target_component, name.encode(),
+                                                                     value, mavlink.MAV_PARAM_TYPE_REAL32))
+                try:
+                    confirmed[name] = await asyncio.wait_for(fut, PARAM_TIMEOUT_S)
+                    break
+                except TimeoutError:
+                    continue
+                finally:
+                    self._param_waiters.pop(name, None)
+            else:
+                self.event("error", source="param", message=f"no PARAM_VALUE for {name} after {PARAM_RETRIES} "
+                           f"PARAM_SETs ({PARAM_TIMEOUT_S:g} s each)", id=ident)
+                return
+            if not math.isclose(confirmed[name], float(np.float32(value)), rel_tol=0, abs_tol=1e-6 * max(1, value)):
+                self.event("error", source="param", message=f"the vehicle kept {name} = {confirmed[name]:g} "
+                           f"(asked {value:g})", id=ident)
+                return
+        self.event(done_event, params=confirmed, id=ident)

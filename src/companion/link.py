@@ -1,0 +1,143 @@
+"""The companion's MAVLink link to the vehicle: one UDP socket under asyncio, pymavlink for the frames.
+
+Connection strings as pymavlink spells them: ``udpin:HOST:PORT`` / ``udp:HOST:PORT`` (listen; answer the vehicle
+at the address its packets come from; the default, ``udpin:0.0.0.0:14540``, is PX4's offboard port) and
+``udpout:HOST:PORT`` (send to HOST:PORT). A datagram may hold several frames (the plant sends its per-period state
+triple in one); each decoded message is handed to the callback at once, in the datagram's receive callback, so
+the control answer never waits behind another task. Frames that do not decode are counted and dropped.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from companion.mav import mavlink
+
+log = logging.getLogger(__name__)
+
+Address = tuple[str, int]
+MessageHandler = Callable[[Any, float], None]  # (message, perf_counter at receipt)
+
+
+class LinkError(ValueError):
+    pass
+
+
+def parse_url(url: str) -> tuple[str, str, int]:
+    parts = url.split(":")
+    if len(parts) != 3 or parts[0] not in ("udpin", "udp", "udpout"):
+        raise LinkError(f"connection {url!r} is not supported; allowed: udpin:HOST:PORT, udp:HOST:PORT, "
+                        "udpout:HOST:PORT")
+    try:
+        port = int(parts[2])
+    except ValueError:
+        raise LinkError(f"connection {url!r}: port {parts[2]!r} must be a number 1-65535") from None
+    if not 1 <= port <= 65535:
+        raise LinkError(f"connection {url!r}: port {port} is out of range; allowed 1-65535")
+    return ("udpin" if parts[0] == "udp" else parts[0]), parts[1] or "0.0.0.0", port
+
+
+@dataclass
+class LinkStats:
+    rx_datagrams: int = 0
+    rx_messages: int = 0
+    rx_bad: int = 0
+    tx_messages: int = 0
+    tx_errors: int = 0
+
+
+class _Protocol(asyncio.DatagramProtocol):
+    def __init__(self, link: MavLink) -> None:
+        self.link = link
+
+    def datagram_received(self, data: bytes, addr: Address) -> None:
+        self.link._received(data, addr, time.perf_counter())
+
+    def error_received(self, exc: Exception) -> None:  # ICMP port unreachable while the vehicle is down
+        log.debug("link error: %s", exc)
+
+
+class MavLink:
+    """``async with MavLink(url, ...) as link``: the socket is open inside the block and closed after it."""
+
+    def __init__(self, url: str, system_id: int, component_id: int, on_message: MessageHandler,
+                 vehicle_system: int = 1) -> None:
+        self.mode, self.host, self.port = parse_url(url)
+        self.url = url
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True
+        self.on_message = on_message
+        self.vehicle_system = vehicle_system
+        self.peer: Address | None = (self.host, self.port) if self.mode == "udpout" else None
+        self.stats = LinkStats()
+        self._transport: asyncio.DatagramTransport | None = None
+        self._sock: socket.socket | None = None
+
+    async def __aenter__(self) -> MavLink:
+        loop = asyncio.get_running_loop()
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            if self.mode == "udpin":
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                sock.bind((self.host, self.port))
+            else:
+                sock.bind(("0.0.0.0", 0))
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            sock.setblocking(False)
+        except OSError as exc:
+            sock.close()
+            raise LinkError(f"connection {self.url!r}: cannot open the socket: {exc}") from None
+        self._sock = sock
+        transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(self), sock=sock)
+        self._transport = transport
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+        # give the transport's close callback a turn so the socket is really closed when we leave
+        await asyncio.sleep(0)
+
+    @property
+    def local_address(self) -> Address | None:
+        return self._sock.getsockname() if self._sock is not None else None
+
+    def _received(self, data: bytes, addr: Address, t_recv: float) -> None:
+        self.stats.rx_datagrams += 1
+        try:
+            msgs = self.mav.parse_buffer(data)
+        except Exception as exc:
+            self.stats.rx_bad += 1
+            log.debug("undecodable datagram from %s: %s", addr, exc)
+            return
+        if not msgs:
+            return
+        for msg in msgs:
+            if msg.get_type() == "BAD_DATA":
+                self.stats.rx_bad += 1
+                continue
+            self.stats.rx_messages += 1
+            if self.mode == "udpin" and msg.get_srcSystem() == self.vehicle_system:
+                self.peer = addr
+            self.on_message(msg, t_recv)
+
+    def send(self, msg: Any) -> bool:
+        """Pack and send one message to the vehicle; False if there is nowhere to send it yet."""
+        if self._transport is None or self.peer is None:
+            return False
+        try:
+            buf = msg.pack(self.mav)
+            self._transport.sendto(buf, self.peer)
+        except (OSError, ValueError, TypeError) as exc:  # a bad value must not take the loop down
+            self.stats.tx_errors += 1
+            log.warning("cannot send %s: %s", msg.get_type(), exc)
+            return False
+        self.stats.tx_messages += 1
+        return True

@@ -1,0 +1,90 @@
+"""One answer per state: the lockstep rules of the companion's control loop.
+
+For each state (mission time t_us) the companion answers ``HIL_ACTUATOR_CONTROLS`` with that time_usec:
+- while it flies the mission: the controller's motor commands w^2 / w^2max, mode SAFETY_ARMED | CUSTOM_MODE_ENABLED;
+- otherwise: zeros with the armed flag clear (the plant then waits and resends);
+- a state whose time it has already answered (a resend after a lost datagram) gets the same answer again, without
+  a second controller update, so no integrator advances twice;
+- a state older than the last one answered is a late datagram and is not answered at all;
+- a state at t = 0 after later ones means the mission was started again: the controller starts from zero.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from companion.bumpless import bumpless_switch
+from companion.controller import O_W2, Controller
+from companion.mav import FLYING_MODE
+from companion.record import FlightRecord
+from companion.state_input import MeasuredState
+from companion.stats import LoopStats
+
+N_CONTROLS = 16
+ZERO_CONTROLS = (0.0,) * N_CONTROLS
+
+
+class LockstepResponder:
+    def __init__(self, controller: Controller, stats: LoopStats, record: FlightRecord | None = None) -> None:
+        self.controller = controller
+        self.stats = stats
+        self.record = record
+        self._last_t_us: int | None = None
+        self._cached: tuple[tuple[float, ...], int] = (ZERO_CONTROLS, 0)
+        self._pending: Controller | None = None
+        self.switch_log: list[dict[str, object]] = []
+        self.stale = 0
+
+    @property
+    def last_t_us(self) -> int | None:
+        return self._last_t_us
+
+    def start_mission(self) -> None:
+        """A new mission: the controller starts from zero state."""
+        self.controller.reset()
+        self._last_t_us = None
+        self._cached = (ZERO_CONTROLS, 0)
+
+    def request_switch(self, new: Controller) -> None:
+        """Fly ``new`` from the next controller update on, taking over bumplessly (see :mod:`companion.bumpless`)."""
+        self._pending = new
+
+    def answer(self, state: MeasuredState, flying: bool) -> tuple[tuple[float, ...], int] | None:
+        """(controls[16], mode) for this state, or None for a late datagram that gets no answer."""
+        if not flying:
+            return ZERO_CONTROLS, 0
+        last = self._last_t_us
+        if last is not None:
+            if state.t_us == last:
+                self.stats.resends += 1
+                return self._cached
+            if state.t_us < last:
+                if state.t_us != 0:
+                    self.stale += 1
+                    return None
+                self.start_mission()
+        t0 = time.perf_counter()
+        ctl = self.controller
+        if self._pending is not None:
+            new, self._pending = self._pending, None
+            if ctl.state.any():
+                bumpless_switch(ctl, new, state.t, state.xm)
+            self.switch_log.append({"t_us": state.t_us, "from": ctl.config.law, "to": new.config.law})
+            self.controller = ctl = new
+        out = ctl.update(state.t, state.xm)
+        w2_max = ctl.airframe.w2_max
+        controls = (out[O_W2] / w2_max, out[O_W2 + 1] / w2_max, out[O_W2 + 2] / w2_max, out[O_W2 + 3] / w2_max,
+                    *ZERO_CONTROLS[4:])
+        self.stats.add_compute(time.perf_counter() - t0)
+        self.stats.updates += 1
+        self._last_t_us = state.t_us
+        self._cached = (controls, FLYING_MODE)
+        if self.record is not None:
+            self.record.add(state.t_us, out)
+        return self._cached
+
+    @property
+    def output(self) -> np.ndarray:
+        return self.controller.out

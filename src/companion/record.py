@@ -1,0 +1,75 @@
+"""The companion's full-rate record: one CSV row per controller update, floats written so they read back exactly.
+
+The ground merges it with the plant's record by ``t_us``. Rows are buffered and written in blocks, at disarm and
+at shutdown (SIGTERM), so the control loop does not wait on the disk every period.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+from companion.controller import O_PHID, O_REF, O_THETAD, O_UCMD, O_USAT, O_W2
+
+HEADER = ("t_us,x_ref,y_ref,z_ref,vx_ref,vy_ref,vz_ref,ax_ref,ay_ref,az_ref,psi_ref,"
+          "F_cmd,tau_phi_cmd,tau_theta_cmd,tau_psi_cmd,F,tau_phi,tau_theta,tau_psi,"
+          "w2_cmd_1,w2_cmd_2,w2_cmd_3,w2_cmd_4,phi_d,theta_d")
+COLUMNS = tuple(HEADER.split(","))
+# Output-vector indices of the columns after t_us, in header order.
+OUT_INDEX = np.array([*range(O_REF, O_REF + 10), *range(O_UCMD, O_UCMD + 4), *range(O_USAT, O_USAT + 4),
+                      *range(O_W2, O_W2 + 4), O_PHID, O_THETAD])
+_BLOCK = 2500
+
+
+class FlightRecord:
+    """Appends rows to ``path`` (the header is written when the file is opened)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._rows: list[tuple[int, np.ndarray]] = []
+        self._file: TextIO | None = None
+        self.rows_written = 0
+
+    def __enter__(self) -> FlightRecord:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = self.path.open("w", newline="")
+        self._file.write(HEADER + "\n")
+        self._file.flush()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def add(self, t_us: int, out: np.ndarray) -> None:
+        self._rows.append((t_us, out[OUT_INDEX]))
+        if len(self._rows) >= _BLOCK:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._file is None:
+            return
+        if self._rows:
+            lines = [f"{t_us}," + ",".join(map(repr, values.tolist())) for t_us, values in self._rows]
+            self._file.write("\n".join(lines) + "\n")
+            self.rows_written += len(self._rows)
+            self._rows.clear()
+        self._file.flush()
+
+    def close(self) -> None:
+        if self._file is not None:
+            self.flush()
+            self._file.close()
+            self._file = None
+
+
+def read_record(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(t_us as int64 (n,), values (n, 24)) from a record written by :class:`FlightRecord`."""
+    lines = Path(path).read_text().splitlines()
+    if not lines or lines[0] != HEADER:
+        raise ValueError(f"{path}: not a companion record (header differs)")
+    rows = [ln.split(",") for ln in lines[1:] if ln]
+    t = np.array([int(r[0]) for r in rows], dtype=np.int64)
+    v = np.array([[float(x) for x in r[1:]] for r in rows]) if rows else np.zeros((0, len(COLUMNS) - 1))
+    return t, v

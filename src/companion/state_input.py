@@ -1,0 +1,100 @@
+"""The vehicle state as the companion receives it: one measured state per control period, with its mission time.
+
+Two sources (``--state-source``):
+- ``standard`` (default): ``ATTITUDE`` + ``LOCAL_POSITION_NED``, as every autopilot streams them, paired by equal
+  ``time_boot_ms`` (the plant puts mission time there). Either half may arrive first; a half whose partner never
+  comes is dropped once a newer state has been completed.
+- ``hil``: ``HIL_STATE_QUATERNION`` alone (quantised position and velocity, see ``quadrotor.wire``).
+
+The controller time is exactly ``time_boot_ms / 1000`` or ``time_usec / 1e6`` (the in-process loop computes
+``k * period_us / 1e6``, the same double), and the answer echoes the state's time in microseconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from quadrotor.geodetic import Home
+from quadrotor.wire import STATE_SOURCES, HilFields, decode_hil, decode_standard_into
+
+ATTITUDE_FIELDS = ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed")
+LOCAL_FIELDS = ("x", "y", "z", "vx", "vy", "vz")
+# Pending halves kept at most; older ones are stale resends or losses.
+_MAX_PENDING = 8
+
+
+@dataclass(frozen=True)
+class MeasuredState:
+    t_us: int  # the state's mission time in microseconds, echoed in the answer
+    t: float  # controller time in seconds, computed exactly as the in-process loop does
+    xm: np.ndarray  # the paper's 12-state as decoded
+
+
+class StateAssembler:
+    """Turns the messages of one source into :class:`MeasuredState` values."""
+
+    def __init__(self, source: str, home: Home) -> None:
+        if source not in STATE_SOURCES:
+            raise ValueError(f"state source {source!r} is not known; allowed: {', '.join(STATE_SOURCES)}")
+        self.source = source
+        self.home = home
+        self._att: dict[int, tuple[float, ...]] = {}
+        self._pos: dict[int, tuple[float, ...]] = {}
+        self._f = np.empty(12)
+
+    @property
+    def message_types(self) -> tuple[str, ...]:
+        return ("ATTITUDE", "LOCAL_POSITION_NED") if self.source == "standard" else ("HIL_STATE_QUATERNION",)
+
+    def feed(self, msg: Any) -> MeasuredState | None:
+        """Take one decoded pymavlink message; return a state when this message completes one."""
+        kind = msg.get_type()
+        if self.source == "hil":
+            if kind != "HIL_STATE_QUATERNION":
+                return None
+            f = HilFields(tuple(msg.attitude_quaternion), msg.rollspeed, msg.pitchspeed, msg.yawspeed,  # type: ignore[arg-type]
+                          msg.lat, msg.lon, msg.alt, msg.vx, msg.vy, msg.vz)
+            return MeasuredState(int(msg.time_usec), msg.time_usec / 1e6, decode_hil(f, self.home))
+        if kind == "ATTITUDE":
+            return self.feed_values(int(msg.time_boot_ms),
+                                    (msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed), None)
+        if kind == "LOCAL_POSITION_NED":
+            return self.feed_values(int(msg.time_boot_ms), None, (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz))
+        return None
+
+    def feed_values(self, ms: int, att: tuple[float, ...] | None,
+                    pos: tuple[float, ...] | None) -> MeasuredState | None:
+        """The standard pair's halves as numbers (ATTITUDE's six, LOCAL_POSITION_NED's six); either may be None."""
+        if att is not None:
+            self._att[ms] = att
+        if pos is not None:
+            self._pos[ms] = pos
+        if ms not in self._att or ms not in self._pos:
+            self._trim()
+            return None
+        a = self._att.pop(ms)
+        p = self._pos.pop(ms)
+        self._drop_older_than(ms)
+        f = self._f
+        f[0:6] = a
+        f[6:12] = p
+        xm = np.empty(12)
+        decode_standard_into(f, xm)
+        return MeasuredState(ms * 1000, ms / 1000, xm)
+
+    def _drop_older_than(self, ms: int) -> None:
+        for d in (self._att, self._pos):
+            for k in [k for k in d if k < ms]:
+                del d[k]
+
+    def _trim(self) -> None:
+        for d in (self._att, self._pos):
+            while len(d) > _MAX_PENDING:
+                del d[min(d)]
+
+    def clear(self) -> None:
+        self._att.clear()
+        self._pos.clear()

@@ -1,0 +1,263 @@
+"""Test harness for process-level flights: free loopback ports, the plant and companion as real processes, a small
+pymavlink ground station, a Mosquitto broker, and the in-process reference loop."""
+
+from __future__ import annotations
+
+import os
+
+os.environ["MAVLINK20"] = "1"
+
+import contextlib
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+
+from quadrotor.geodetic import Home
+from quadrotor.mission import MissionItem, items_from_points
+
+REPO = Path(__file__).resolve().parents[2]
+SRC = REPO / "src"
+SQUARE_POINTS = [(0, 0, 0, 0), (10, 1.5, 0, 2), (20, 1.5, 1.5, 2), (30, 0, 1.5, 2), (40, 0, 0, 2)]
+MOSQUITTO = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
+
+
+def square_items(home: Home | None = None) -> list[MissionItem]:
+    return items_from_points(SQUARE_POINTS, home or Home())
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def child_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(SRC) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env["MAVLINK20"] = "1"
+    return env
+
+
+@dataclass
+class Proc:
+    name: str
+    popen: subprocess.Popen[bytes]
+    log_path: Path
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def terminate(self, timeout: float = 5.0) -> int | None:
+        if self.popen.poll() is None:
+            self.popen.terminate()
+            try:
+                self.popen.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait(5)
+        return self.popen.returncode
+
+    def kill(self) -> None:
+        if self.popen.poll() is None:
+            self.popen.kill()
+            self.popen.wait(5)
+
+
+@dataclass
+class Processes:
+    """Owns every process a test starts; :meth:`close` ends them all (used in fixtures' finally)."""
+
+    tmp: Path
+    procs: list[Proc] = field(default_factory=list)
+
+    def start(self, name: str, args: list[str]) -> Proc:
+        log_path = self.tmp / f"{name}-{len(self.procs)}.log"
+        f = log_path.open("wb")
+        p = subprocess.Popen(args, stdout=f, stderr=subprocess.STDOUT, env=child_env(), cwd=self.tmp)
+        f.close()
+        proc = Proc(name, p, log_path)
+        self.procs.append(proc)
+        return proc
+
+    def plant(self, gcs_port: int, companion_port: int, record: Path | None = None, *extra: str) -> Proc:
+        args = [sys.executable, "-m", "sitl_plant", "--gcs", f"udpout:127.0.0.1:{gcs_port}",
+                "--companion", f"udpout:127.0.0.1:{companion_port}", "--log-level", "INFO"]
+        if record is not None:
+            args += ["--record", str(record)]
+        return self.start("plant", args + list(extra))
+
+    def companion(self, port: int, *extra: str) -> Proc:
+        args = [sys.executable, "-m", "companion", "--connect", f"udpin:127.0.0.1:{port}", "--log-level", "INFO"]
+        return self.start("companion", args + list(extra))
+
+    def mosquitto(self, port: int) -> Proc:
+        conf = self.tmp / f"mosquitto-{port}.conf"
+        conf.write_text(f"listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n")
+        p = self.start("mosquitto", [MOSQUITTO, "-c", str(conf)])
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            if p.popen.poll() is not None:
+                raise RuntimeError(f"mosquitto exited: {p.log()}")
+            with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                return p
+            time.sleep(0.02)
+        p.kill()
+        raise RuntimeError(f"mosquitto did not listen on {port} within 5 s: {p.log()}")
+
+    def close(self) -> None:
+        for p in reversed(self.procs):
+            p.terminate()
+
+
+class Gcs:
+    """A minimal ground station on ``udpin:127.0.0.1:PORT`` (the plant's GCS link sends here)."""
+
+    def __init__(self, port: int) -> None:
+        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190,
+                                               dialect="common")
+        self.statustexts: list[str] = []
+        self.reached: list[int] = []
+        self.last_time_ms = 0
+        self.heartbeat: Any = None
+
+    def close(self) -> None:
+        self.conn.close()
+
+    def _note(self, m: Any) -> None:
+        t = m.get_type()
+        if t == "STATUSTEXT":
+            self.statustexts.append(m.text)
+        elif t == "MISSION_ITEM_REACHED":
+            self.reached.append(m.seq)
+        elif t == "HEARTBEAT" and m.get_srcSystem() == 1 and m.get_srcComponent() == 1:
+            self.heartbeat = m
+        elif t in ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"):
+            self.last_time_ms = max(self.last_time_ms, m.time_boot_ms)
+
+    def recv(self, types: list[str] | None, timeout: float) -> Any:
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            m = self.conn.recv_match(blocking=True, timeout=min(left, 0.1))
+            if m is None:
+                continue
+            self._note(m)
+            if types is None or m.get_type() in types:
+                return m
+
+    def wait_for(self, pred: Any, timeout: float, what: str) -> Any:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            m = self.recv(None, min(0.2, max(0.0, deadline - time.monotonic())))
+            if m is not None and pred(m):
+                return m
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+    def wait_vehicle(self, timeout: float = 10.0) -> None:
+        self.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, timeout,
+                      "the plant's heartbeat")
+
+    def upload(self, items: list[MissionItem], timeout: float = 10.0) -> None:
+        mav = self.conn.mav
+        mav.mission_count_send(1, 1, len(items), mavlink.MAV_MISSION_TYPE_MISSION)
+        deadline = time.monotonic() + timeout
+        last_send = time.monotonic()
+        while time.monotonic() < deadline:
+            m = self.recv(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], 0.5)
+            if m is None:
+                if time.monotonic() - last_send > 1.5:
+                    mav.mission_count_send(1, 1, len(items), mavlink.MAV_MISSION_TYPE_MISSION)
+                    last_send = time.monotonic()
+                continue
+            if m.get_type() == "MISSION_ACK":
+                assert m.type == mavlink.MAV_MISSION_ACCEPTED, f"upload rejected: {m}"
+                return
+            it = items[m.seq]
+            mav.mission_item_int_send(1, 1, it.seq, it.frame, it.command, 1 if it.seq == 0 else 0, it.autocontinue,
+                                      it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z,
+                                      mavlink.MAV_MISSION_TYPE_MISSION)
+            last_send = time.monotonic()
+        raise AssertionError("mission upload timed out")
+
+    def command(self, cmd: int, *params: float, timeout: float = 5.0) -> int:
+        p = [*params, 0, 0, 0, 0, 0, 0, 0][:7]
+        for _ in range(5):
+            self.conn.mav.command_long_send(1, 1, cmd, 0, *p)
+            m = self.recv(["COMMAND_ACK"], timeout / 5)
+            while m is not None and m.command != cmd:
+                m = self.recv(["COMMAND_ACK"], timeout / 5)
+            if m is not None:
+                return int(m.result)
+        raise AssertionError(f"no COMMAND_ACK for command {cmd}")
+
+    def arm_and_start(self) -> None:
+        assert self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
+        assert self.command(mavlink.MAV_CMD_MISSION_START, 0, 0) == mavlink.MAV_RESULT_ACCEPTED
+
+    def force_disarm(self) -> int:
+        return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)
+
+    def wait_mission_time(self, t_s: float, timeout: float, procs: list[Proc] | None = None) -> None:
+        deadline = time.monotonic() + timeout
+        while self.last_time_ms < t_s * 1000:
+            if time.monotonic() > deadline:
+                logs = "\n".join(p.log()[-3000:] for p in procs or [])
+                raise AssertionError(f"mission time {self.last_time_ms / 1000} s < {t_s} s after {timeout} s\n{logs}")
+            self.recv(None, 0.2)
+
+
+def read_plant_record(path: Path) -> tuple[list[str], np.ndarray]:
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    return header, np.array([[float(v) for v in ln.split(",")] for ln in lines[1:] if ln])
+
+
+def in_process_flight(n_steps: int, law: str = "cismc", source: str = "standard",
+                      items: list[MissionItem] | None = None, fault: Any = None,
+                      pid_preset: str = "per-degree") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The lockstep loop without sockets: state k -> measure -> controller -> float32 controls -> physics.
+
+    Returns (states (n, 12) at the start of each period, commanded w^2 as the plant applies them (n, 4),
+    controller outputs (n, 24)). The controls go through float32 exactly as HIL_ACTUATOR_CONTROLS carries them.
+    """
+    from companion.controller import O_W2, Controller, ControllerConfig
+    from quadrotor.airframe import load_airframe
+    from quadrotor.mission import schedule_from_items
+    from quadrotor.wire import measure
+    from sitl_plant.physics import Vehicle
+
+    home = Home()
+    af = load_airframe("paper")
+    sched = schedule_from_items(items or square_items(home), home)
+    v = Vehicle(af) if fault is None else Vehicle(af, fault=fault)
+    ctl = Controller(af, sched, ControllerConfig(law=law, pid_preset=pid_preset), dt=0.004)
+    xs, w2s, outs = np.zeros((n_steps, 12)), np.zeros((n_steps, 4)), np.zeros((n_steps, 24))
+    for k in range(n_steps):
+        t = (k * 4000) / 1e6
+        xs[k] = v.x
+        out = ctl.update(t, measure(v.x, source, home))
+        outs[k] = out
+        w2 = np.array([float(np.float32(out[O_W2 + i] / af.w2_max)) * af.w2_max for i in range(4)])
+        w2s[k] = w2
+        v.step(w2)
+    return xs, w2s, outs
