@@ -35,10 +35,12 @@ COPY --from=build /opt/quadftc/venv /opt/quadftc/venv
 COPY configs/ /opt/quadftc/configs/
 COPY missions/ /opt/quadftc/missions/
 
-# A non-root user; /flights is where the ground runner writes (a named volume takes this ownership).
+# A non-root user. /flights is where the ground runner writes (a named volume takes its owner and mode); it
+# and the caches are writable by any uid too, so `user: <your uid>` works with a bind-mounted host folder.
 RUN useradd --uid "$UID" --create-home --shell /usr/sbin/nologin quadftc \
     && mkdir -p /flights "$MPLCONFIGDIR" "$NUMBA_CACHE_DIR" \
-    && chown -R quadftc:quadftc /flights /var/cache/quadftc
+    && chown -R quadftc:quadftc /flights /var/cache/quadftc \
+    && chmod 1777 /flights "$MPLCONFIGDIR" "$NUMBA_CACHE_DIR"
 USER quadftc
 WORKDIR /flights
 

@@ -1,0 +1,74 @@
+# quadftc as services: a Mosquitto broker, the plant (the simulated vehicle, a MAVLink autopilot), the companion
+# (the controller) and a ground runner that uploads the mission, flies it, writes the flight directory to the
+# `flights` volume and exits with the verdict (0 completed, 1 crashed, 2 could not fly).
+#
+#   docker compose -f docker/docker-compose.yml -p quadftc up --build --exit-code-from ground
+#   GAMMA=0.3 CONTROLLER=pid docker compose -f docker/docker-compose.yml -p quadftc up --exit-code-from ground
+#   docker compose -f docker/docker-compose.yml -p quadftc down --volumes      # also deletes the flights volume
+#
+# Compose Specification (no `version:` key): read by `docker compose` (v2) and by `docker-compose` 1.27+.
+# Links as in PX4 SITL: the plant sends to the companion on UDP 14540 and to the ground station on UDP 14550
+# and answers each peer where its packets come from. Every setting below is an environment variable with its
+# default; docs/docker.md lists them.
+
+x-quadftc: &quadftc
+  image: ${QUADFTC_IMAGE:-quadftc:local}
+  build:
+    context: ..
+    dockerfile: docker/Dockerfile
+  # tini as PID 1: SIGTERM from `docker compose stop/down` reaches the daemon, which then closes cleanly.
+  init: true
+  environment:
+    QUADFTC_JIT: ${QUADFTC_JIT:-1}
+
+services:
+  broker:
+    image: eclipse-mosquitto:2
+    volumes:
+      # eclipse-mosquitto 2 listens on loopback only until a config names a listener.
+      - ./mosquitto.conf:/mosquitto/config/mosquitto.conf:ro
+    ports:
+      # MQTT for clients on the host (mosquitto_sub -p 1883 -t 'quadftc/#' -v); loopback only by default.
+      - "${MQTT_BIND:-127.0.0.1}:${MQTT_PORT:-1883}:1883"
+
+  companion:
+    <<: *quadftc
+    command: >-
+      companion
+      --connect udpin:0.0.0.0:14540
+      --controller ${CONTROLLER:-cismc}
+      --mqtt mqtt://broker:1883
+      ${COMPANION_ARGS:-}
+    depends_on:
+      - broker
+
+  ground:
+    <<: *quadftc
+    command: >-
+      quadftc fly
+      --connect udpin:0.0.0.0:14550
+      --out /flights/${FLIGHT:-flight}
+      ${GROUND_ARGS:-}
+    volumes:
+      # A named volume by default; FLIGHTS=./flights (a path) bind-mounts a host folder instead.
+      - ${FLIGHTS:-flights}:/flights
+
+  plant:
+    <<: *quadftc
+    command: >-
+      sitl_plant
+      --gcs udpout:ground:14550
+      --companion udpout:companion:14540
+      --airframe ${AIRFRAME:-paper}
+      --fault-motor ${FAULT_MOTOR:-1}
+      --gamma ${GAMMA:-0.15}
+      --fault-time ${FAULT_TIME:-10}
+      --${CLOCK:-lockstep}
+      ${PLANT_ARGS:-}
+    # Started last: the names it sends to must resolve, and both peers must be listening.
+    depends_on:
+      - companion
+      - ground
+
+volumes:
+  flights:

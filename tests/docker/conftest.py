@@ -1,0 +1,78 @@
+"""Fixtures for the tests that need a Docker engine: they get one (and fail, never skip, when they cannot).
+
+``docker_engine`` runs scripts/docker-engine once per session; if no engine answered before, the one it started
+is stopped again at the end of the session, and nothing of it may be left running. ``docker_images`` runs
+scripts/build-images (stand-in base images, wheelhouse, quadftc:local). ``docker_resources`` gives each test a
+label for what it creates and removes all of it afterwards, passed or failed.
+
+The compose flight (marker ``compose_flight``) is kept out of the default run until the lead switches it on:
+run it with ``-m compose_flight`` or ``QUADFTC_COMPOSE_FLIGHT=1``.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from collections.abc import Iterator
+
+import pytest
+from docker_harness import BUILD_SCRIPT, ENGINE_SCRIPT, CommandError, Resources, engine_answers, run
+
+ENGINE_TIMEOUT_S = 600.0  # apt-get install of docker.io/docker-compose/debootstrap on a fresh machine included
+BUILD_TIMEOUT_S = 1200.0  # two debootstraps, the wheelhouse and the project image on a fresh machine
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "compose_flight: a full flight through docker compose (plant, companion, "
+                                       "ground, broker); deselected unless -m compose_flight or "
+                                       "QUADFTC_COMPOSE_FLIGHT=1")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    wanted = os.environ.get("QUADFTC_COMPOSE_FLIGHT") == "1" or "compose_flight" in (config.option.markexpr or "")
+    if wanted:
+        return
+    kept, dropped = [], []
+    for item in items:
+        (dropped if item.get_closest_marker("compose_flight") else kept).append(item)
+    if dropped:
+        config.hook.pytest_deselected(items=dropped)
+        items[:] = kept
+
+
+def _ensure_engine() -> None:
+    try:
+        run([str(ENGINE_SCRIPT), "start"], timeout=ENGINE_TIMEOUT_S)
+    except CommandError as e:
+        pytest.fail(f"no Docker engine could be had:\n{e}", pytrace=False)
+
+
+@pytest.fixture(scope="session")
+def docker_engine() -> Iterator[None]:
+    answered_before = engine_answers()
+    _ensure_engine()
+    yield
+    if answered_before:
+        return
+    run([str(ENGINE_SCRIPT), "stop"], timeout=120)
+    left = subprocess.run(["pgrep", "-x", "dockerd|containerd|containerd-shim-runc-v2|docker-proxy"],
+                          capture_output=True, text=True, timeout=10).stdout.split()
+    assert not left, f"engine processes left after scripts/docker-engine stop: {left}"
+
+
+@pytest.fixture(scope="session")
+def docker_images(docker_engine: None) -> None:
+    try:
+        run([str(BUILD_SCRIPT)], timeout=BUILD_TIMEOUT_S)
+    except CommandError as e:
+        pytest.fail(f"the images could not be built:\n{e}", pytrace=False)
+
+
+@pytest.fixture
+def docker_resources(docker_engine: None) -> Iterator[Resources]:
+    res = Resources()
+    try:
+        yield res
+    finally:
+        left = res.cleanup()
+    assert not left, f"left behind after the test: {left}"

@@ -1,0 +1,119 @@
+"""Running Docker from tests: commands with timeouts, and every resource a test makes, found again and removed.
+
+Each test labels what it creates (``org.quadftc.test=<run id>``), so the cleanup finds exactly its own containers
+and networks; anonymous volumes (the broker image declares two) carry no label, so the volumes that appeared
+during the test are compared with a snapshot taken at its start.
+"""
+
+from __future__ import annotations
+
+import shutil
+import socket
+import subprocess
+import uuid
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+ENGINE_SCRIPT = REPO / "scripts" / "docker-engine"
+BUILD_SCRIPT = REPO / "scripts" / "build-images"
+COMPOSE_FILE = REPO / "docker" / "docker-compose.yml"
+MOSQUITTO_CONF = REPO / "docker" / "mosquitto.conf"
+PROJECT_IMAGE = "quadftc:local"
+BROKER_IMAGE = "eclipse-mosquitto:2"
+LABEL = "org.quadftc.test"
+
+
+class CommandError(AssertionError):
+    pass
+
+
+def _tail(text: str, lines: int = 40) -> str:
+    return "\n".join(text.splitlines()[-lines:])
+
+
+def run(cmd: Sequence[str], *, timeout: float, check: bool = True, env: dict[str, str] | None = None,
+        cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    """Run ``cmd`` to completion within ``timeout`` seconds; with ``check``, a non-zero exit is a test failure."""
+    try:
+        proc = subprocess.run(list(cmd), capture_output=True, text=True, timeout=timeout, env=env, cwd=cwd,
+                              stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired as e:
+        out = e.stdout.decode() if isinstance(e.stdout, bytes) else (e.stdout or "")
+        err = e.stderr.decode() if isinstance(e.stderr, bytes) else (e.stderr or "")
+        raise CommandError(f"{' '.join(cmd)}: no exit within {timeout:g} s\nstdout:\n{_tail(out)}\n"
+                            f"stderr:\n{_tail(err)}") from None
+    if check and proc.returncode != 0:
+        raise CommandError(f"{' '.join(cmd)}: exit {proc.returncode}\nstdout:\n{_tail(proc.stdout)}\n"
+                            f"stderr:\n{_tail(proc.stderr)}")
+    return proc
+
+
+def docker(*args: str, timeout: float = 60.0, check: bool = True) -> subprocess.CompletedProcess[str]:
+    return run(["docker", *args], timeout=timeout, check=check)
+
+
+def engine_answers() -> bool:
+    if shutil.which("docker") is None:
+        return False
+    try:
+        return run(["docker", "info"], timeout=15, check=False).returncode == 0
+    except CommandError:
+        return False
+
+
+def compose_command() -> list[str]:
+    """Compose v2 (``docker compose``) where the CLI has it, else Debian 12's ``docker-compose`` 1.29."""
+    if run(["docker", "compose", "version"], timeout=15, check=False).returncode == 0:
+        return ["docker", "compose"]
+    if shutil.which("docker-compose"):
+        return ["docker-compose"]
+    raise CommandError("neither `docker compose` nor `docker-compose` is installed; run scripts/docker-engine")
+
+
+def free_loopback_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _ids(*args: str) -> list[str]:
+    return [x for x in docker(*args, timeout=30).stdout.split() if x]
+
+
+@dataclass
+class Resources:
+    """What one test made in the engine; :meth:`cleanup` removes it all and returns what would not go."""
+
+    run_id: str = field(default_factory=lambda: uuid.uuid4().hex[:10])
+    volumes_before: set[str] = field(default_factory=set)
+
+    def __post_init__(self) -> None:
+        self.volumes_before = set(_ids("volume", "ls", "-q"))
+
+    @property
+    def label(self) -> str:
+        return f"{LABEL}={self.run_id}"
+
+    def name(self, what: str) -> str:
+        return f"quadftc-test-{self.run_id}-{what}"
+
+    def containers(self) -> list[str]:
+        return _ids("ps", "-aq", "--filter", f"label={self.label}")
+
+    def networks(self) -> list[str]:
+        return _ids("network", "ls", "-q", "--filter", f"label={self.label}")
+
+    def new_volumes(self) -> list[str]:
+        return sorted(set(_ids("volume", "ls", "-q")) - self.volumes_before)
+
+    def cleanup(self) -> list[str]:
+        for cid in self.containers():
+            docker("rm", "-f", "-v", cid, timeout=60, check=False)
+        for nid in self.networks():
+            docker("network", "rm", nid, timeout=30, check=False)
+        for vol in self.new_volumes():
+            docker("volume", "rm", "-f", vol, timeout=30, check=False)
+        return ([f"container {c}" for c in self.containers()] + [f"network {n}" for n in self.networks()]
+                + [f"volume {v}" for v in self.new_volumes()])
