@@ -123,7 +123,7 @@ def plot_comparison(flights: list[tuple[FlightData, dict[str, Any]]], path: Path
         ax3.plot(data.x[:, 6], data.x[:, 8], color=c, label=label)
         for ax in axes:
             _crash_line(ax, summary, c or "k")
-    data0, s0 = flights[0]
+    data0, s0 = max(flights, key=lambda f: len(f[0].t))
     for ax, ri in zip(axes[:3], (0, 1, 2), strict=True):
         ax.plot(data0.t, data0.ref[:, ri], "k--", lw=0.8, label="reference")
     ax3.plot(data0.ref[:, 0], data0.ref[:, 1], "k--", lw=0.8)

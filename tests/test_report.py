@@ -1,0 +1,25 @@
+"""``quadftc report`` on one reading: the claims table is filled from real flights and the figures exist."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_report_one_reading(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "quadftc", "report", "--airframes", "paper", "--references", "ramp",
+                        "--yaw-inversions", "desired", "--resolution", "0.05", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=300, cwd=ROOT, env={"PYTHONPATH": str(ROOT / "src")})
+    assert r.returncode == 0, r.stderr
+    md = (tmp_path / "report.md").read_text()
+    row = next(line for line in md.splitlines() if line.startswith("| paper / ramp / yaw desired"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    # Ramp reading: gamma = 0.15 never reaches motor 1's cap (hover needs 399 < 680), so both complete: claim 2
+    # does not reproduce; both stop just below the hover bound 0.5007 (grid 0.05: 0.45 ok, 0.5 crashes).
+    assert cells[2].startswith("completed") and cells[3].startswith("completed")
+    assert cells[4] == "0.45 / 0.45" and cells[5] == "0.5 / 0.5"
+    assert cells[6] == "yes / no / no"
+    assert "gamma > 0.5007" in md
+    for fig in ("nofault", "gamma015", "survival"):
+        assert (tmp_path / "figures" / f"{fig}-paper-ramp-desired-per-degree.png").stat().st_size > 1000
