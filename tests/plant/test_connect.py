@@ -1,0 +1,224 @@
+"""The autopilot face through a real plant process: QGroundControl's connect sequence, parameters, commands,
+stream rates, two ground stations at once, clean shutdown."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from flight import hover_items, item_int, upload
+
+from conftest import REPO, Peer, free_udp_port, mavlink, plant_env
+
+pytestmark = pytest.mark.processes
+M = mavlink
+
+
+def test_qgc_connect_sequence(start_plant):
+    p = start_plant("--fault-motor", "1", "--gamma", "0.15")
+    g = p.gcs
+    hb = g.expect("HEARTBEAT")
+    assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, M.MAV_COMP_ID_AUTOPILOT1)
+    assert hb.type == M.MAV_TYPE_QUADROTOR and hb.autopilot == M.MAV_AUTOPILOT_PX4
+    assert hb.system_status == M.MAV_STATE_STANDBY
+    assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert hb.custom_mode == (4 << 16) | (3 << 24)  # PX4 AUTO.LOITER
+    # AUTOPILOT_VERSION through MAV_CMD_REQUEST_MESSAGE, ACK first
+    g.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                          0, 0, 0, 0, 0, 0))
+    ack = g.expect("COMMAND_ACK")
+    assert (ack.command, ack.result) == (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_RESULT_ACCEPTED)
+    assert (ack.target_system, ack.target_component) == (255, 190)
+    av = g.expect("AUTOPILOT_VERSION")
+    for cap in ("MAVLINK2", "MISSION_INT", "COMMAND_INT", "PARAM_FLOAT", "MISSION_FLOAT"):
+        assert av.capabilities & getattr(M, f"MAV_PROTOCOL_CAPABILITY_{cap}"), cap
+    for cap in ("MISSION_FENCE", "MISSION_RALLY", "FTP", "SET_ATTITUDE_TARGET", "TERRAIN"):
+        assert not av.capabilities & getattr(M, f"MAV_PROTOCOL_CAPABILITY_{cap}"), cap
+    # the deprecated capabilities request gives the same message
+    assert g.command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1).result == M.MAV_RESULT_ACCEPTED
+    assert g.expect("AUTOPILOT_VERSION").capabilities == av.capabilities
+    # parameter download
+    g.send(M.MAVLink_param_request_list_message(1, 1))
+    got = {}
+    while len(got) < 6:
+        pv = g.expect("PARAM_VALUE")
+        assert pv.param_count == 6 and pv.param_type == M.MAV_PARAM_TYPE_REAL32
+        got[pv.param_index] = (pv.param_id, pv.param_value)
+    names = {v[0]: v[1] for v in got.values()}
+    assert sorted(got) == list(range(6))
+    assert names["SIM_FAULT_MOT"] == 1.0 and names["SIM_FAULT_T"] == 10.0
+    assert names["SIM_FAULT_GAMMA"] == pytest.approx(0.15, abs=1e-7)
+    assert names["COM_OF_LOSS_T"] == 1.0 and names["COM_OBL_ACT"] == 0.0
+    # mission download of the empty plan: count 0, then the ground's ACK
+    g.send(M.MAVLink_mission_request_list_message(1, 1, 0))
+    mc = g.expect("MISSION_COUNT")
+    assert (mc.count, mc.mission_type, mc.target_system, mc.target_component) == (0, 0, 255, 190)
+
+
+def test_param_read_set_and_range(start_plant):
+    p = start_plant()
+    g = p.gcs
+    g.send(M.MAVLink_param_request_read_message(1, 1, b"SIM_FAULT_GAMMA", -1))
+    pv = g.expect("PARAM_VALUE")
+    assert (pv.param_id, pv.param_value, pv.param_index) == ("SIM_FAULT_GAMMA", 0.0, 1)
+    g.send(M.MAVLink_param_request_read_message(1, 1, b"", 5))
+    assert g.expect("PARAM_VALUE").param_id == "COM_OBL_ACT"
+    g.send(M.MAVLink_param_set_message(1, 1, b"SIM_FAULT_GAMMA", 0.3, M.MAV_PARAM_TYPE_REAL32))
+    pv = g.expect("PARAM_VALUE", cond=lambda m: m.param_id == "SIM_FAULT_GAMMA")
+    assert pv.param_value == pytest.approx(0.3, abs=1e-7)
+    # out of range: the unchanged value comes back, and a STATUSTEXT says why
+    g.send(M.MAVLink_param_set_message(1, 1, b"SIM_FAULT_GAMMA", 1.5, M.MAV_PARAM_TYPE_REAL32))
+    pv = g.expect("PARAM_VALUE", cond=lambda m: m.param_id == "SIM_FAULT_GAMMA")
+    assert pv.param_value == pytest.approx(0.3, abs=1e-7)
+    st = g.find("STATUSTEXT", cond=lambda m: "SIM_FAULT_GAMMA" in m.text)[-1]
+    assert "out of range" in st.text and st.severity == M.MAV_SEVERITY_WARNING
+    g.send(M.MAVLink_param_set_message(1, 1, b"SIM_FAULT_MOT", 2.5, M.MAV_PARAM_TYPE_REAL32))
+    assert g.expect("PARAM_VALUE", cond=lambda m: m.param_id == "SIM_FAULT_MOT").param_value == 0.0
+    # another system's parameters are not ours
+    g.send(M.MAVLink_param_set_message(9, 1, b"SIM_FAULT_MOT", 1.0, M.MAV_PARAM_TYPE_REAL32))
+    g.send(M.MAVLink_param_request_read_message(1, 1, b"SIM_FAULT_MOT", -1))
+    assert g.expect("PARAM_VALUE", cond=lambda m: m.param_id == "SIM_FAULT_MOT").param_value == 0.0
+
+
+def test_commands_acked(start_plant):
+    p = start_plant()
+    g = p.gcs
+    assert g.command(12345).result == M.MAV_RESULT_UNSUPPORTED
+    assert g.command(M.MAV_CMD_NAV_TAKEOFF).result == M.MAV_RESULT_UNSUPPORTED
+    assert g.command(M.MAV_CMD_MISSION_START).result == M.MAV_RESULT_DENIED  # not armed
+    assert g.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+    assert g.expect("HEARTBEAT", cond=lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED).system_status == \
+        M.MAV_STATE_ACTIVE
+    assert g.command(M.MAV_CMD_MISSION_START).result == M.MAV_RESULT_DENIED  # no mission
+    assert g.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == M.MAV_RESULT_ACCEPTED  # on the ground
+    g.expect("HEARTBEAT", cond=lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert g.command(M.MAV_CMD_REQUEST_MESSAGE, 99999).result == M.MAV_RESULT_DENIED
+    # COMMAND_INT is answered the same way
+    g.send(M.MAVLink_command_int_message(1, 1, 0, M.MAV_CMD_REQUEST_MESSAGE, 0, 0,
+                                         M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 0, 0, 0, 0, 0, 0))
+    ack = g.expect("COMMAND_ACK", cond=lambda m: m.command == M.MAV_CMD_REQUEST_MESSAGE)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    ess = g.expect("EXTENDED_SYS_STATE")
+    assert ess.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+    # set current on a mission
+    assert upload(g, hover_items()) == M.MAV_MISSION_ACCEPTED
+    assert g.command(M.MAV_CMD_DO_SET_MISSION_CURRENT, 2).result == M.MAV_RESULT_ACCEPTED
+    assert g.expect("MISSION_CURRENT", cond=lambda m: m.seq == 2).total == 3
+    assert g.command(M.MAV_CMD_DO_SET_MISSION_CURRENT, 3).result == M.MAV_RESULT_DENIED
+    # a command for another system gets no answer at all
+    g.drain()
+    g.send(M.MAVLink_command_long_message(7, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    assert not [m for m in g.collect(0.5) if m.get_type() == "COMMAND_ACK"]
+
+
+def test_message_interval_changes_the_stream(start_plant):
+    p = start_plant()
+    g = p.gcs
+    msgid = M.MAVLINK_MSG_ID_ATTITUDE
+    assert g.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, 200_000).result == M.MAV_RESULT_ACCEPTED
+    assert g.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, msgid).result == M.MAV_RESULT_ACCEPTED
+    mi = g.expect("MESSAGE_INTERVAL")
+    assert (mi.message_id, mi.interval_us) == (msgid, 200_000)
+    g.drain()
+    n5 = sum(1 for m in g.collect(2.0) if m.get_type() == "ATTITUDE")
+    assert 7 <= n5 <= 12  # 5 Hz for 2 s (wall clock before a mission)
+    assert g.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, -1).result == M.MAV_RESULT_ACCEPTED
+    g.drain()
+    assert not [m for m in g.collect(1.0) if m.get_type() == "ATTITUDE"]
+    assert g.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, 0).result == M.MAV_RESULT_ACCEPTED  # default: 20 Hz
+    g.drain()
+    n20 = sum(1 for m in g.collect(1.0) if m.get_type() == "ATTITUDE")
+    assert 15 <= n20 <= 25
+    assert g.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 99999, 1000).result == M.MAV_RESULT_DENIED
+    # the stream has every message of the design's list
+    types = {m.get_type() for m in g.collect(1.5)}
+    for t in ("HEARTBEAT", "SYS_STATUS", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
+              "EXTENDED_SYS_STATE", "MISSION_CURRENT", "ESC_TELEMETRY_1_TO_4", "ACTUATOR_OUTPUT_STATUS",
+              "SERVO_OUTPUT_RAW"):
+        assert t in types, t
+
+
+def test_two_ground_stations_and_listen_port(start_plant):
+    port = free_udp_port()
+    p = start_plant("--gcs-listen", f"udpin:127.0.0.1:{port}")
+    a, b = Peer(sysid=250), Peer(sysid=251)
+    p.peers += [a, b]
+    for peer in (a, b):
+        peer.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3),
+                  ("127.0.0.1", port))
+    for peer in (a, b):
+        peer.expect("HEARTBEAT", 3.0)  # each answered at its own source address
+    a.send(M.MAVLink_param_set_message(1, 1, b"SIM_FAULT_GAMMA", 0.5, M.MAV_PARAM_TYPE_REAL32))
+    # the change is announced to every ground station, on every link
+    for peer in (a, b, p.gcs):
+        pv = peer.expect("PARAM_VALUE", cond=lambda m: m.param_id == "SIM_FAULT_GAMMA")
+        assert pv.param_value == 0.5
+    # b downloads while a uploads: the plan a uploaded is what b sees
+    assert upload(a, hover_items()) == M.MAV_MISSION_ACCEPTED
+    b.send(M.MAVLink_mission_request_list_message(1, 1, 0))
+    assert b.expect("MISSION_COUNT").count == 3
+
+
+def test_sigint_and_sigterm_shut_down_cleanly(start_plant, tmp_path):
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        p = start_plant("--tlog", str(tmp_path / f"s{sig}.tlog"))
+        t0 = time.monotonic()
+        assert p.stop(sig) == 0
+        assert time.monotonic() - t0 < 5.0
+        assert "plant down" in p.log()
+        assert (tmp_path / f"s{sig}.tlog").stat().st_size > 0
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["--fault-motor", "5"], "--fault-motor 5"),
+    (["--fault-motor", "1", "--gamma", "1.5"], "--gamma 1.5"),
+    (["--gamma", "0.2"], "--fault-motor"),
+    (["--fault-motor", "1", "--gamma", "0.1", "--fault-time", "-1"], "--fault-time -1"),
+    (["--state-rate", "300"], "300"),
+    (["--physics-rate", "900"], "900"),
+    (["--gcs", "tcp:localhost:5760"], "--gcs"),
+    (["--home", "100,0,0"], "latitude"),
+    (["--airframe", "nosuch"], "nosuch"),
+    (["--sysid", "0"], "--sysid 0"),
+])
+def test_cli_rejects_bad_values_in_one_line(args, needle):
+    r = subprocess.run([sys.executable, "-m", "sitl_plant", *args], capture_output=True, text=True, timeout=60,
+                       env=plant_env(), cwd=REPO)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+
+
+def test_cli_help():
+    r = subprocess.run([sys.executable, "-m", "sitl_plant", "--help"], capture_output=True, text=True, timeout=60,
+                       env=plant_env(), cwd=REPO)
+    assert r.returncode == 0
+    for flag in ("--airframe", "--fault-motor", "--gamma", "--fault-time", "--gcs", "--companion", "--sysid",
+                 "--home", "--lockstep", "--realtime", "--physics-rate", "--state-rate", "--tlog", "--signing-key",
+                 "--log-level", "--record", "--gcs-listen"):
+        assert flag in r.stdout
+
+
+def test_statustext_long_messages_are_chunked(start_plant):
+    p = start_plant()
+    g = p.gcs
+    long_name = b"X" * 16
+    g.send(M.MAVLink_param_set_message(1, 1, long_name, 1.0, M.MAV_PARAM_TYPE_REAL32))
+    first = g.expect("STATUSTEXT", cond=lambda m: m.id != 0)
+    assert first.chunk_seq == 0 and len(first.text) == 50
+    chunks = [first]
+    while len(chunks[-1].text) == 50:
+        chunks.append(g.expect("STATUSTEXT", cond=lambda m: m.id == first.id))
+    text = "".join(c.text for c in chunks)
+    assert [c.chunk_seq for c in chunks] == list(range(len(chunks)))
+    assert text.startswith("param: 'XXXXXXXXXXXXXXXX' is not a parameter")
+
+
+def test_item_int_helper_round_trip():
+    it = hover_items()[1]
+    m = item_int(it)
+    assert (m.seq, m.x, m.y, m.z, m.param1) == (1, it.x, it.y, it.z, it.param1)
