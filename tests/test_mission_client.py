@@ -463,6 +463,20 @@ def test_target_system_filter(vehicle_factory) -> None:
     assert mf.same_items(v.mission, SQUARE)
 
 
+def test_attach_to_a_connection_owned_elsewhere(vehicle_factory) -> None:
+    v, url = vehicle_factory()
+    conn = mavutil.mavlink_connection(url, source_system=255, source_component=190, dialect="common")
+    try:
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=5.0)
+        assert hb is not None
+        with MissionClient.attach(conn, hb.get_srcSystem(), hb.get_srcComponent(), FAST) as c:
+            c.upload(SQUARE)
+        assert conn.recv_match(type="HEARTBEAT", blocking=True, timeout=5.0) is not None  # still open
+    finally:
+        conn.close()
+    assert mf.same_items(v.mission, SQUARE)
+
+
 # ------------------------------------------------------------------------------------------- the command
 
 

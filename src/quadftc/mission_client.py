@@ -120,12 +120,14 @@ class MissionClient:
         self.vehicle_autopilot: int | None = None
         self.stats = TransferStats.empty()
         self._conn: Any = None
+        self._owned = True
         self._next_heartbeat = 0.0
 
     # ------------------------------------------------------------------------------------------- link
 
     def __enter__(self) -> MissionClient:
-        self.connect()
+        if self._conn is None:  # an attached client is connected already
+            self.connect()
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -158,7 +160,22 @@ class MissionClient:
             self.vehicle_autopilot = msg.autopilot
             return
 
+    @classmethod
+    def attach(cls, conn: Any, target_system: int, target_component: int,
+               timeouts: ProtocolTimeouts | None = None) -> MissionClient:
+        """A client on a pymavlink connection someone else owns (e.g. a flight's GCS link), to a vehicle already
+        heard. While an operation runs it consumes that connection's messages; :meth:`close` leaves it open."""
+        client = cls(getattr(conn, "address", "<attached>"), timeouts=timeouts,
+                     source_system=conn.mav.srcSystem, source_component=conn.mav.srcComponent)
+        client._conn = conn
+        client._owned = False
+        client.target_system, client.target_component = target_system, target_component
+        return client
+
     def close(self) -> None:
+        if not self._owned:
+            self._conn = None
+            return
         if self._conn is not None:
             try:
                 self._conn.close()
