@@ -40,32 +40,39 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         items[:] = kept
 
 
-def _ensure_engine() -> None:
-    try:
-        run([str(ENGINE_SCRIPT), "start"], timeout=ENGINE_TIMEOUT_S)
-    except CommandError as e:
-        pytest.fail(f"no Docker engine could be had:\n{e}", pytrace=False)
+# A session fixture whose setup failed is set up again for every test that asks for it: remember the failure,
+# so that a missing engine costs one attempt, not one per test.
+_FAILED: dict[str, str] = {}
+
+
+def _once(what: str, cmd: list[str], timeout: float) -> None:
+    if what not in _FAILED:
+        try:
+            run(cmd, timeout=timeout)
+            return
+        except CommandError as e:
+            _FAILED[what] = str(e)
+    pytest.fail(f"{what}:\n{_FAILED[what]}", pytrace=False)
 
 
 @pytest.fixture(scope="session")
 def docker_engine() -> Iterator[None]:
     answered_before = engine_answers()
-    _ensure_engine()
+    _once("no Docker engine could be had", [str(ENGINE_SCRIPT), "start"], ENGINE_TIMEOUT_S)
     yield
     if answered_before:
         return
     run([str(ENGINE_SCRIPT), "stop"], timeout=120)
-    left = subprocess.run(["pgrep", "-x", "dockerd|containerd|containerd-shim-runc-v2|docker-proxy"],
-                          capture_output=True, text=True, timeout=10).stdout.split()
+    # Process names are cut to 15 characters: containerd-shim-runc-v2 shows as containerd-shim.
+    left = [f"{name} {pid}" for name in ("dockerd", "containerd", "containerd-shim", "docker-proxy")
+            for pid in subprocess.run(["pgrep", "-x", name], capture_output=True, text=True,
+                                      timeout=10).stdout.split()]
     assert not left, f"engine processes left after scripts/docker-engine stop: {left}"
 
 
 @pytest.fixture(scope="session")
 def docker_images(docker_engine: None) -> None:
-    try:
-        run([str(BUILD_SCRIPT)], timeout=BUILD_TIMEOUT_S)
-    except CommandError as e:
-        pytest.fail(f"the images could not be built:\n{e}", pytrace=False)
+    _once("the images could not be built", [str(BUILD_SCRIPT)], BUILD_TIMEOUT_S)
 
 
 @pytest.fixture
