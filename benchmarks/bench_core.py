@@ -1,0 +1,89 @@
+"""Speed of the in-process lab: one vehicle (simulated seconds per wall second) and a batch of vehicles
+(vehicle-steps per second, a vehicle-step being one 1 kHz physics step of one vehicle with its share of control),
+each beside a baseline measured in the same run: a plain numpy implementation of the same model (vectorised over
+the batch, RK4, hover motors, no controller), the reference point that issue 7 quotes.
+
+    .venv/bin/python benchmarks/bench_core.py [--batch 1024] [--seconds 60]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from companion.controller import ControllerConfig
+from quadftc.batch import run_batch
+from quadftc.scenario import Scenario
+from quadftc.simulate import simulate
+from quadrotor.airframe import load_airframe
+from quadrotor.mixer import mixer_matrix
+
+
+def numpy_baseline(n: int, steps: int) -> float:
+    """Plain numpy RK4 of Eq. (1) for n vehicles at hover motors; returns vehicle-steps per second."""
+    af = load_airframe("paper")
+    u = mixer_matrix(af) @ np.full(4, af.hover_w2)
+    x = np.zeros((n, 12))
+    x[:, 10] = 2.0
+    h = 1e-3
+
+    def f(s: np.ndarray) -> np.ndarray:
+        d = np.empty_like(s)
+        d[:, 0], d[:, 2], d[:, 4] = s[:, 1], s[:, 3], s[:, 5]
+        d[:, 1] = (af.Iy - af.Iz) / af.Ix * s[:, 3] * s[:, 5] - af.kfax / af.Ix * s[:, 1] ** 2 + u[1] / af.Ix
+        d[:, 3] = (af.Iz - af.Ix) / af.Iy * s[:, 1] * s[:, 5] - af.kfay / af.Iy * s[:, 3] ** 2 + u[2] / af.Iy
+        d[:, 5] = -af.kfaz / af.Iz * s[:, 5] ** 2 + u[3] / af.Iz
+        cf, sf, ct, st = np.cos(s[:, 0]), np.sin(s[:, 0]), np.cos(s[:, 2]), np.sin(s[:, 2])
+        cp, sp = np.cos(s[:, 4]), np.sin(s[:, 4])
+        d[:, 6], d[:, 8], d[:, 10] = s[:, 7], s[:, 9], s[:, 11]
+        d[:, 7] = -af.kx / af.m * s[:, 7] + (cf * st * cp + sf * sp) * u[0] / af.m
+        d[:, 9] = -af.ky / af.m * s[:, 9] + (cf * st * sp - sf * cp) * u[0] / af.m
+        d[:, 11] = -af.kz / af.m * s[:, 11] - af.g + cf * ct * u[0] / af.m
+        return d
+
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        k1 = f(x)
+        k2 = f(x + 0.5 * h * k1)
+        k3 = f(x + 0.5 * h * k2)
+        k4 = f(x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return n * steps / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--batch", type=int, default=1024)
+    ap.add_argument("--seconds", type=float, default=60.0)
+    a = ap.parse_args()
+    sc = Scenario(controller=ControllerConfig(law="cismc"), duration_s=a.seconds)
+    simulate(Scenario(duration_s=0.1))  # compile / load the cache outside the timing
+    run_batch(Scenario(duration_s=0.1), np.zeros(2))
+
+    base1 = numpy_baseline(1, 5000)
+    t0 = time.perf_counter()
+    r = simulate(sc, record=True)
+    wall = time.perf_counter() - t0
+    rtf = a.seconds / wall
+    print(f"one vehicle, CISMC, square, {a.seconds:g} s (with recording): {wall:.3f} s wall = {rtf:.0f}x real time "
+          f"({'completed' if r.summary['completed'] else 'crashed'})")
+    print(f"  baseline numpy RK4, one vehicle, physics only: {base1 / 1000:.1f}x real time  -> ratio "
+          f"{rtf / (base1 / 1000):.1f}")
+
+    # gammas below the hover bound under the ramp reading: every flight runs its full length
+    gammas = np.linspace(0.0, 0.45, a.batch)
+    t0 = time.perf_counter()
+    acc = run_batch(sc, gammas, chunk=max(64, a.batch // 8))
+    wall = time.perf_counter() - t0
+    steps = a.batch * sc.n_steps * sc.timing.substeps
+    print(f"batch of {a.batch}, CISMC, {a.seconds:g} s each: {wall:.2f} s wall = {steps / wall / 1e6:.2f} M "
+          f"vehicle-steps/s (all {int((acc[:, 5] == 0).sum())} completed)")
+    base = numpy_baseline(a.batch, 2000)
+    print(f"  baseline numpy RK4 batch of {a.batch}, physics only: {base / 1e6:.2f} M vehicle-steps/s  -> ratio "
+          f"{steps / wall / base:.1f}")
+
+
+if __name__ == "__main__":
+    main()
