@@ -133,6 +133,7 @@ class Companion:
         self.vehicle_seen = False
         self.vehicle_lost = False
         self.last_heartbeat = -math.inf
+        self._vehicle_addr: tuple[str, int] | None = None
         self.armed = False
         self.mode_mission = False
         self.flying = False
@@ -315,6 +316,14 @@ class Companion:
 
     def _on_heartbeat(self, msg: Any) -> None:
         now = time.monotonic()
+        addr = self.link.peer if self.link is not None else None
+        if self.vehicle_seen and not self.vehicle_lost and addr != self._vehicle_addr:
+            # the same system from another address: the autopilot restarted (a new ephemeral port)
+            self.event("disconnected", reason="the vehicle now talks from another address (restart)")
+            self.vehicle_lost = True
+            self.armed = False
+            self._update_flying()
+        self._vehicle_addr = addr
         if not self.vehicle_seen or self.vehicle_lost:
             self.vehicle_seen = True
             self.vehicle_lost = False
@@ -398,11 +407,15 @@ class Companion:
             try:
                 items = await self.downloader.download()
                 if not items:
-                    raise MissionError("the vehicle holds no mission")
+                    self.items, self.schedule, self.mission_ready = [], None, False
+                    self.event("mission_downloaded", count=0, end_time_s=None, changed=True)
+                    continue  # nothing to fly until the vehicle announces a mission
                 schedule = schedule_from_items(items, self.cfg.home)
             except (MissionDownloadError, MissionError) as exc:
                 self.event("error", source="mission", message=str(exc))
-                await asyncio.sleep(DOWNLOAD_RETRY_S)
+                # retry after a pause, or at once when something new asks for a download
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self._download_wanted.wait(), DOWNLOAD_RETRY_S)
                 self._download_wanted.set()
                 continue
             self.downloads += 1

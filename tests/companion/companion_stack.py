@@ -261,3 +261,63 @@ def in_process_flight(n_steps: int, law: str = "cismc", source: str = "standard"
         w2s[k] = w2
         v.step(w2)
     return xs, w2s, outs
+
+
+def wait_log(proc: Proc, text: str, timeout: float, count: int = 1) -> None:
+    deadline = time.monotonic() + timeout
+    while proc.log().count(text) < count:
+        if not proc.alive():
+            raise AssertionError(f"{proc.name} exited ({proc.popen.returncode}) before {text!r}:\n{proc.log()}")
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{proc.name}: no {text!r} within {timeout} s:\n{proc.log()[-4000:]}")
+        time.sleep(0.02)
+
+
+@dataclass
+class Flight:
+    """A plant, a companion and a ground station on free loopback ports, the mission uploaded."""
+
+    procs: Processes
+    gcs: Gcs
+    plant: Proc
+    companion: Proc
+    plant_record: Path
+    companion_record: Path
+    stats_path: Path
+    companion_port: int
+    gcs_port: int
+
+    def start_mission(self) -> None:
+        self.gcs.arm_and_start()
+
+    def fly_until(self, t_s: float, timeout: float = 60.0) -> None:
+        self.gcs.wait_mission_time(t_s, timeout, [self.plant, self.companion])
+
+    def finish(self) -> None:
+        """Disarm (forced, in the air) so the plant flushes its record, then stop both daemons by SIGTERM."""
+        assert self.gcs.force_disarm() == mavlink.MAV_RESULT_ACCEPTED
+        wait_log(self.companion, "event disarmed", 10.0)
+        rc = self.companion.terminate()
+        assert rc == 0, self.companion.log()
+        self.plant.terminate()
+
+
+def start_flight(procs: Processes, items: list[MissionItem] | None = None, companion_args: tuple[str, ...] = (),
+                 plant_args: tuple[str, ...] = (), companion_port: int | None = None) -> Flight:
+    tmp = procs.tmp
+    gp = free_udp_port()
+    cp = companion_port or free_udp_port()
+    n = len(procs.procs)
+    rec_p, rec_c, stats = tmp / f"plant-{n}.csv", tmp / f"companion-{n}.csv", tmp / f"stats-{n}.json"
+    gcs = Gcs(gp)
+    try:
+        plant = procs.plant(gp, cp, rec_p, *plant_args)
+        comp = procs.companion(cp, "--record", str(rec_c), "--stats", str(stats), *companion_args)
+        gcs.wait_vehicle(30.0)
+        wait_log(comp, "event connected", 30.0)
+        gcs.upload(items or square_items())
+        wait_log(comp, "event mission_downloaded", 15.0)
+    except BaseException:
+        gcs.close()
+        raise
+    return Flight(procs, gcs, plant, comp, rec_p, rec_c, stats, cp, gp)

@@ -1,0 +1,217 @@
+"""Flights through the two real processes (plant and companion on loopback UDP) in lockstep."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from companion_stack import (
+    Processes,
+    free_udp_port,
+    in_process_flight,
+    read_plant_record,
+    square_items,
+    start_flight,
+    wait_log,
+)
+
+from companion.record import OUT_INDEX, read_record
+from quadrotor.geodetic import Home
+from quadrotor.mission import items_from_points
+
+pytestmark = pytest.mark.processes
+
+
+@pytest.fixture
+def procs(tmp_path) -> Iterator[Processes]:
+    p = Processes(tmp_path)
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+def assert_matches_in_process(plant_csv, companion_csv, source="standard", law="cismc", items=None):
+    header, rec = read_plant_record(plant_csv)
+    assert header[:13] == ["t_us", "phi", "dphi", "theta", "dtheta", "psi", "dpsi", "x", "dx", "y", "dy", "z", "dz"]
+    n = len(rec)
+    xs, w2s, outs = in_process_flight(n, law=law, source=source, items=items)
+    np.testing.assert_array_equal(rec[:, 0], np.arange(n) * 4000.0)
+    np.testing.assert_array_equal(rec[:, 1:13], xs)  # the trajectory, bit for bit
+    np.testing.assert_array_equal(rec[:, 13:17], w2s)
+    t_c, v_c = read_record(companion_csv)
+    # the companion answered every period once (resends are not recorded twice); rows beyond the plant's last are
+    # the answer to the state that was in flight when the plant was disarmed
+    assert t_c[:n].tolist() == list(range(0, n * 4000, 4000))
+    np.testing.assert_array_equal(v_c[:n], outs[:, OUT_INDEX])
+    return n, xs
+
+
+def test_square_through_the_processes_equals_the_in_process_loop(procs):
+    f = start_flight(procs)
+    try:
+        t0 = time.monotonic()
+        f.start_mission()
+        f.fly_until(42.0)
+        wall = time.monotonic() - t0
+        assert f.gcs.reached == [0, 1, 2, 3, 4]
+        f.finish()
+    finally:
+        f.gcs.close()
+    n, xs = assert_matches_in_process(f.plant_record, f.companion_record)
+    assert n * 0.004 >= 42.0
+    # and it flew the square: at t = 40 s it is back over home at 2 m
+    k40 = 10000
+    assert abs(xs[k40, 6]) < 0.05 and abs(xs[k40, 8]) < 0.05 and abs(xs[k40, 10] - 2.0) < 0.05
+    stats = json.loads(f.stats_path.read_text())
+    assert stats["loop"]["controller_updates"] >= n
+    assert stats["loop"]["compute"]["median_us"] > 0
+    print(f"lockstep 42 s in {wall:.2f} s wall: real-time factor {42.0 / wall:.1f}")
+
+
+def test_hil_state_source_flies_bit_identically_too(procs):
+    items = items_from_points([(0, 0, 0, 0), (4, 0.5, 0, 1.5), (8, 0.5, 0.5, 1.5)], Home())
+    f = start_flight(procs, items, companion_args=("--state-source", "hil"))
+    try:
+        f.start_mission()
+        f.fly_until(8.0)
+        f.finish()
+    finally:
+        f.gcs.close()
+    n, xs = assert_matches_in_process(f.plant_record, f.companion_record, source="hil", items=items)
+    assert n >= 2000 and abs(xs[-1, 10] - 1.5) < 0.2
+
+
+class LossyProxy:
+    """Forwards UDP between the plant and the companion, dropping every ``nth`` datagram in each direction."""
+
+    def __init__(self, companion_port: int, nth: int) -> None:
+        import socket
+
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.1)
+        self.port = self.sock.getsockname()[1]
+        self.companion = ("127.0.0.1", companion_port)
+        self.plant = None
+        self.nth = nth
+        self.counts = [0, 0]
+        self.dropped = [0, 0]
+        self.stop = False
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while not self.stop:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            d = 1 if addr == self.companion else 0
+            if d == 0:
+                self.plant = addr
+            self.counts[d] += 1
+            if self.counts[d] % self.nth == 0:
+                self.dropped[d] += 1
+                continue
+            dest = self.companion if d == 0 else self.plant
+            if dest is not None:
+                self.sock.sendto(data, dest)
+
+    def close(self) -> None:
+        self.stop = True
+        self.thread.join(2)
+        self.sock.close()
+
+
+def test_lost_datagrams_cost_time_not_numbers(procs):
+    """Every 97th datagram lost each way: the plant resends the state, the companion answers it from its cache
+    (no second controller update), and the trajectory stays bit-identical."""
+    cport = free_udp_port()
+    proxy = LossyProxy(cport, 97)
+    items = items_from_points([(0, 0, 0, 0), (3, 0.5, 0, 1.0), (6, 0.5, 0, 1.0)], Home())
+    try:
+        f = start_flight(procs, items, plant_args=("--companion", f"udpout:127.0.0.1:{proxy.port}",
+                                                   "--resend-timeout", "10"), companion_port=cport)
+        try:
+            f.start_mission()
+            f.fly_until(5.0)
+            f.finish()
+        finally:
+            f.gcs.close()
+    finally:
+        proxy.close()
+    assert proxy.dropped[0] >= 5 and proxy.dropped[1] >= 5
+    assert_matches_in_process(f.plant_record, f.companion_record, items=items)
+    stats = json.loads(f.stats_path.read_text())
+    assert stats["loop"]["resends"] >= proxy.dropped[1] // 2  # answers lost -> the same state again
+
+
+def test_killing_the_companion_mid_flight_triggers_the_plants_failsafe(procs):
+    f = start_flight(procs)
+    try:
+        f.start_mission()
+        f.fly_until(5.0)
+        f.companion.kill()
+        f.gcs.wait_for(lambda m: m.get_type() == "STATUSTEXT" and "failsafe" in m.text, 15.0,
+                       "the plant's failsafe STATUSTEXT")
+        assert any(t.startswith("failsafe: companion lost") for t in f.gcs.statustexts)
+    finally:
+        f.gcs.close()
+
+
+def test_sigterm_stops_cleanly_and_a_restarted_plant_is_flown_again(procs):
+    """SIGTERM mid-flight: exit 0 at once, record flushed. And the companion survives a plant restart: it
+    reconnects to the new plant, downloads its mission and flies it."""
+    items = items_from_points([(0, 0, 0, 0), (3, 0, 0, 1.0), (6, 0, 0, 1.0)], Home())
+    f = start_flight(procs, items)
+    try:
+        f.start_mission()
+        f.fly_until(2.0)
+        f.plant.kill()  # the plant dies; the companion waits for it
+    finally:
+        f.gcs.close()
+    f2 = start_flight_on(procs, f, items)
+    try:
+        f2.start_mission()
+        f2.fly_until(6.0)
+        t_term = time.monotonic()
+        rc = f2.companion.terminate(10.0)
+        assert rc == 0 and time.monotonic() - t_term < 5.0
+    finally:
+        f2.gcs.close()
+    log = f2.companion.log()
+    assert log.count("event connected") >= 2 and "event stopping" in log
+    t_c, _ = read_record(f2.companion_record)
+    assert t_c[-1] >= 6_000_000 - 4000  # flushed at SIGTERM, the second flight included
+    stats = json.loads(f2.stats_path.read_text())
+    assert stats["downloads"] >= 2
+
+
+def start_flight_on(procs: Processes, f, items):
+    """A new plant (new ground station) on the running companion's port."""
+    from companion_stack import Flight, Gcs
+
+    gp = free_udp_port()
+    gcs = Gcs(gp)
+    seen = f.companion.log().count("event mission_downloaded {'count': 3")
+    plant = procs.plant(gp, f.companion_port, f.plant_record.with_name("plant-restarted.csv"))
+    gcs.wait_vehicle(30.0)
+    gcs.upload(items)
+    wait_log(f.companion, "event mission_downloaded {'count': 3", 15.0, count=seen + 1)
+    return Flight(procs, gcs, plant, f.companion, plant.log_path.with_name("plant-restarted.csv"),
+                  f.companion_record, f.stats_path, f.companion_port, gp)
+
+
+def test_square_file_matches_the_built_items():
+    from quadftc.mission_files import load_mission
+    from quadrotor.resources import missions_dir
+
+    items = list(load_mission(missions_dir() / "square.plan").items)
+    assert [(i.x, i.y, i.z, i.param1) for i in items] == [(i.x, i.y, i.z, i.param1) for i in square_items()]
