@@ -17,7 +17,7 @@ from quadrotor.jit import kernel
 from quadrotor.mixer import apply4, mixer_matrix, rotor_imbalance
 from quadrotor.model import N_STATE, derivatives, model_params
 from sitl_plant.crash import CRASH_REASONS, CrashCriteria, physical_crash
-from sitl_plant.fault import Fault, apply_motor_limits
+from sitl_plant.fault import F_ONSET_US, Fault, apply_motor_limits
 
 TAKEOFF_HEIGHT_M = 0.1  # NOTES #14: "after take-off (first z > 0.1 m)"
 # Vehicle status vector: [taken_off, crash_code, crash_time_us]
@@ -89,11 +89,15 @@ def advance(x: np.ndarray, w2_cmd: np.ndarray, t0_us: float, period_us: float, n
     sub_us = period_us / n_sub
     h = sub_us * 1e-6
     u = k[5, 0:4]
+    onset = fault[F_ONSET_US]
+    omega_r = 0.0
     for s in range(n_sub):
         t_us = t0_us + s * sub_us
-        apply_motor_limits(w2_cmd, t_us, fault, w2_max, w2_applied, w2_cap)
-        apply4(mix, w2_applied, u)
-        omega_r = rotor_imbalance(w2_applied)
+        # The motors change only at the period's start and where the fault sets in inside it.
+        if s == 0 or (t_us >= onset and t_us - sub_us < onset):
+            apply_motor_limits(w2_cmd, t_us, fault, w2_max, w2_applied, w2_cap)
+            apply4(mix, w2_applied, u)
+            omega_r = rotor_imbalance(w2_applied)
         if status[S_TAKEN_OFF] == 0.0:
             x0, y0, psi0 = x[6], x[8], x[4]
         _rk4_substep(x, u, omega_r, p, h, k)
