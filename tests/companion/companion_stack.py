@@ -321,3 +321,51 @@ def start_flight(procs: Processes, items: list[MissionItem] | None = None, compa
         gcs.close()
         raise
     return Flight(procs, gcs, plant, comp, rec_p, rec_c, stats, cp, gp)
+
+
+class Subscriber:
+    """A paho-mqtt client in its own thread that records every message on ``quadftc/#``, reconnecting by itself."""
+
+    def __init__(self, port: int) -> None:
+        import threading
+
+        import paho.mqtt.client as mqtt
+
+        self.messages: list[tuple[float, str, bytes]] = []
+        self.lock = threading.Lock()
+        self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=f"test-sub-{port}")
+        self.client.on_connect = lambda c, u, f, rc, p=None: c.subscribe("quadftc/#", qos=1)
+        self.client.on_message = self._on_message
+        self.client.reconnect_delay_set(0.05, 0.5)
+        self.client.connect("127.0.0.1", port, keepalive=5)
+        self.client.loop_start()
+
+    def _on_message(self, client: Any, userdata: Any, msg: Any) -> None:
+        with self.lock:
+            self.messages.append((time.monotonic(), msg.topic, bytes(msg.payload)))
+
+    def publish(self, topic: str, payload: str | bytes) -> None:
+        self.client.publish(topic, payload, qos=1)
+
+    def of(self, suffix: str, since: float = 0.0) -> list[tuple[float, dict[str, Any]]]:
+        import json
+
+        with self.lock:
+            got = [(t, p) for t, topic, p in self.messages if topic.endswith(suffix) and t >= since]
+        return [(t, json.loads(p)) for t, p in got]
+
+    def events(self, name: str) -> list[dict[str, Any]]:
+        return [e for _, e in self.of("/events") if e.get("event") == name]
+
+    def wait(self, pred: Any, timeout: float, what: str) -> Any:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            v = pred()
+            if v:
+                return v
+            time.sleep(0.02)
+        raise AssertionError(f"MQTT: timed out after {timeout} s waiting for {what}")
+
+    def close(self) -> None:
+        self.client.loop_stop()
+        self.client.disconnect()

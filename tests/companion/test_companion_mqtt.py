@@ -1,0 +1,137 @@
+"""MQTT against a real Mosquitto started by the test: telemetry, events, commands, a broker that dies and comes back."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from companion_stack import (
+    Processes,
+    Subscriber,
+    free_tcp_port,
+    in_process_flight,
+    read_plant_record,
+    start_flight,
+)
+
+from companion.record import read_record
+from sitl_plant.fault import Fault
+
+pytestmark = [pytest.mark.processes, pytest.mark.broker]
+TELEMETRY_KEYS = {"t", "t_us", "wall_time", "position", "velocity", "attitude", "rates", "reference", "u_cmd", "u",
+                  "w2", "w2_normalised", "fault", "controller", "armed", "flying", "mission", "loop"}
+
+
+@pytest.fixture
+def procs(tmp_path) -> Iterator[Processes]:
+    p = Processes(tmp_path)
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+def test_telemetry_commands_fault_and_a_broker_restart_leave_the_flight_bit_identical(procs):
+    port = free_tcp_port()
+    broker = procs.mosquitto(port)  # raises (the test fails) if Mosquitto cannot start
+    sub = Subscriber(port)
+    f = start_flight(procs, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}"))
+    try:
+        sub.wait(lambda: sub.of("/telemetry"), 15.0, "telemetry before the flight")
+        # malformed commands: an error event each, nothing else changes
+        for bad in (b"{not json", b'{"cmd":"inject_fault","motor":9,"gamma":0.5}', b'{"cmd":"warp"}'):
+            sub.publish("quadftc/1/cmd", bad)
+        sub.wait(lambda: len([e for e in sub.events("error") if e.get("source") == "command"]) >= 3, 10.0,
+                 "three error events")
+        f.start_mission()
+        f.fly_until(0.5)
+        sub.publish("quadftc/1/cmd", json.dumps({"cmd": "inject_fault", "motor": 1, "gamma": 0.3, "onset_s": 10.0,
+                                                 "id": "f1"}))
+        done = sub.wait(lambda: sub.events("fault_injected"), 10.0, "fault_injected")[0]
+        assert done["id"] == "f1" and done["t"] < 10.0  # confirmed by the plant before the onset
+        assert done["params"]["SIM_FAULT_MOT"] == 1.0 and done["params"]["SIM_FAULT_GAMMA"] == float(np.float32(0.3))
+        f.fly_until(3.0)
+        broker.kill()  # the broker dies mid-flight
+        f.fly_until(6.0)
+        broker = procs.mosquitto(port)
+        t_back = time.monotonic()
+        sub.wait(lambda: sub.of("/telemetry", since=t_back), 15.0, "telemetry after the broker came back")
+        f.fly_until(42.0)
+        f.finish()
+    finally:
+        f.gcs.close()
+        sub.close()
+    # the fault reached the plant: motor 1 capped at (1 - gamma) w2max from t = 10 s on
+    header, rec = read_plant_record(f.plant_record)
+    cap1 = rec[:, header.index("w2_cap_1")]
+    t = rec[:, 0] * 1e-6
+    assert (cap1[t < 10.0] == 800.0).all()
+    assert (cap1[t >= 10.0] == (1.0 - float(np.float32(0.3))) * 800.0).all()
+    assert any("fault: motor 1 hard-over" in e["text"] for e in sub.events("fault_onset"))
+    # and the whole flight equals the in-process loop with that fault, the broker outage notwithstanding
+    n = len(rec)
+    xs, w2s, _ = in_process_flight(n, fault=Fault.hard_over(1, float(np.float32(0.3)), 10.0))
+    np.testing.assert_array_equal(rec[:, 1:13], xs)
+    np.testing.assert_array_equal(rec[:, 13:17], w2s)
+    stats = json.loads(f.stats_path.read_text())
+    assert stats["mqtt"]["connects"] >= 2
+    # telemetry parses and carries what the schema promises
+    tel = [p for _, p in sub.of("/telemetry")]
+    assert len(tel) > 20
+    for p in tel:
+        assert set(p) >= TELEMETRY_KEYS
+        assert len(p["position"]) == 3 and len(p["w2"]) == 4 and len(p["u"]) == 4
+    flying = [p for p in tel if p["flying"]]
+    assert flying and all(p["controller"]["law"] == "cismc" for p in flying)
+    late = [p for p in flying if p["t"] > 12.0]
+    assert late and late[-1]["fault"]["active"] and late[-1]["fault"]["motor"] == 1
+    times = [t for t, _ in sub.of("/telemetry")]
+    span = times[-1] - times[0]
+    print(f"telemetry: {len(times)} messages in {span:.2f} s wall = {len(times) / span:.1f} Hz (20 Hz asked)")
+    for name in ("connected", "armed", "mission_started", "mission_item_reached", "disarmed"):
+        assert sub.events(name), name
+    assert [e["seq"] for e in sub.events("mission_item_reached")][-5:] == [0, 1, 2, 3, 4]
+
+
+def test_controller_switch_in_flight_is_bumpless_and_disarm_commands_reach_the_plant(procs):
+    port = free_tcp_port()
+    procs.mosquitto(port)
+    sub = Subscriber(port)
+    f = start_flight(procs, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}"))
+    try:
+        sub.wait(lambda: sub.of("/telemetry"), 15.0, "telemetry")
+        f.start_mission()
+        f.fly_until(12.0)
+        sub.publish("quadftc/1/cmd", json.dumps({"cmd": "set_controller", "law": "pid"}))
+        ev = sub.wait(lambda: sub.events("controller_switched"), 10.0, "controller_switched")[0]
+        assert ev["in_flight"] and ev["law"] == "pid" and ev["previous"] == "cismc"
+        f.fly_until(30.0)
+        sub.publish("quadftc/1/cmd", json.dumps({"cmd": "disarm"}))  # refused in the air: it keeps flying
+        ack = sub.wait(lambda: [e for e in sub.events("command_ack") if e["command"] == 400], 10.0, "COMMAND_ACK")
+        assert ack[0]["result"] != 0
+        f.fly_until(31.0)
+        sub.publish("quadftc/1/cmd", json.dumps({"cmd": "disarm", "force": True}))
+        f.gcs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
+                       and not m.base_mode & 128, 10.0, "a disarmed heartbeat")
+        sub.wait(lambda: sub.events("disarmed"), 10.0, "the disarmed event")
+        assert f.companion.terminate() == 0
+        f.plant.terminate()
+    finally:
+        f.gcs.close()
+        sub.close()
+    assert not any(s.startswith("crash") for s in f.gcs.statustexts)
+    _header, rec = read_plant_record(f.plant_record)
+    x = rec[:, 1:13]
+    k30 = 7500  # t = 30 s: the square's third corner (0, 1.5, 2)
+    assert np.abs(x[k30, [6, 8, 10]] - [0.0, 1.5, 2.0]).max() < 0.3
+    stats = json.loads(f.stats_path.read_text())
+    (switch,) = stats["switches"]
+    assert switch["from"] == "cismc" and switch["to"] == "pid" and 12_000_000 <= switch["t_us"] < 30_000_000
+    t_c, v_c = read_record(f.companion_record)
+    k = int(np.nonzero(t_c == switch["t_us"])[0][0])
+    F_cmd, F_sat = v_c[:, 10], v_c[:, 14]
+    assert abs(F_cmd[k] - F_sat[k - 1]) < 1e-9  # the new law's first thrust command = what the filter held
+    assert abs(v_c[k, 13] - v_c[k - 1, 17]) < 1e-9  # tau_psi likewise (its PID has an integral term)
