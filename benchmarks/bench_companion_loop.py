@@ -1,0 +1,131 @@
+"""Companion loop benchmark: compute time per control step, and the lockstep real-time factor through the processes.
+
+    .venv/bin/python benchmarks/bench_companion_loop.py [--sim-time 42] [--mqtt] [--state-source standard|hil]
+
+1. In-process, no sockets: the time of one ``Controller.update`` (the control chain) and of the companion's whole
+   per-state path (decode the standard pair, lockstep rules, controller, build + pack HIL_ACTUATOR_CONTROLS), over a
+   flight of the square; median and p99.
+2. Through the processes: ``python -m sitl_plant`` and ``python -m companion`` on loopback UDP in lockstep, a
+   ground station uploads the square, arms and starts; the real-time factor is mission time / wall time from
+   MISSION_START until the ground sees ``--sim-time`` of mission time. The companion's own loop statistics
+   (compute per step inside the daemon, answers later than one period) come from its ``--stats`` file.
+3. With ``--mqtt``: a Mosquitto on a free port, the companion publishing telemetry (20 Hz asked), a subscriber
+   counting what arrives during the flight.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ["MAVLINK20"] = "1"
+REPO = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(REPO / "src"), str(REPO / "tests" / "companion")]
+
+import numpy as np  # noqa: E402
+
+from companion.controller import Controller, ControllerConfig  # noqa: E402
+from companion.lockstep import LockstepResponder  # noqa: E402
+from companion.mav import LOCKSTEP_FLAG, mavlink  # noqa: E402
+from companion.state_input import StateAssembler  # noqa: E402
+from companion.stats import LoopStats  # noqa: E402
+from quadrotor.airframe import load_airframe  # noqa: E402
+from quadrotor.geodetic import Home  # noqa: E402
+from quadrotor.mission import schedule_from_items  # noqa: E402
+from quadrotor.wire import encode_standard  # noqa: E402
+from sitl_plant.physics import Vehicle  # noqa: E402
+
+
+def in_process(law: str, steps: int) -> dict[str, float]:
+    from companion_stack import square_items
+
+    home = Home()
+    af = load_airframe("paper")
+    sched = schedule_from_items(square_items(home), home)
+    ctl = Controller(af, sched, ControllerConfig(law=law), dt=0.004)
+    responder = LockstepResponder(Controller(af, sched, ControllerConfig(law=law), dt=0.004), LoopStats(0.004))
+    asm = StateAssembler("standard", home)
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
+    v = Vehicle(af)
+    ctl_t = np.empty(steps)
+    path_t = np.empty(steps)
+    for k in range(steps):
+        f = encode_standard(v.x)
+        att = (f["roll"], f["pitch"], f["yaw"], f["rollspeed"], f["pitchspeed"], f["yawspeed"])
+        pos = (f["x"], f["y"], f["z"], f["vx"], f["vy"], f["vz"])
+        t0 = time.perf_counter()
+        st = asm.feed_values(k * 4, att, None)
+        st = asm.feed_values(k * 4, None, pos)
+        controls, mode = responder.answer(st, True)
+        mavlink.MAVLink_hil_actuator_controls_message(st.t_us, controls, mode, LOCKSTEP_FLAG).pack(mav)
+        t1 = time.perf_counter()
+        out = ctl.update(st.t, st.xm)
+        t2 = time.perf_counter()
+        path_t[k], ctl_t[k] = t1 - t0, t2 - t1
+        v.step(out[8:12])
+    skip = min(100, steps // 10)  # the first calls load the compiled kernels
+    c, p = ctl_t[skip:] * 1e6, path_t[skip:] * 1e6
+    return {"controller_update_median_us": float(np.median(c)), "controller_update_p99_us": float(np.percentile(c, 99)),
+            "per_state_path_median_us": float(np.median(p)), "per_state_path_p99_us": float(np.percentile(p, 99))}
+
+
+def through_processes(sim_time: float, source: str, use_mqtt: bool) -> dict[str, object]:
+    from companion_stack import Processes, Subscriber, free_tcp_port, start_flight
+
+    with tempfile.TemporaryDirectory() as tmp:
+        procs = Processes(Path(tmp))
+        sub = None
+        try:
+            args: tuple[str, ...] = ("--state-source", source)
+            if use_mqtt:
+                port = free_tcp_port()
+                procs.mosquitto(port)
+                sub = Subscriber(port)
+                args += ("--mqtt", f"mqtt://127.0.0.1:{port}")
+            f = start_flight(procs, companion_args=args)
+            try:
+                t0 = time.monotonic()
+                f.start_mission()
+                f.fly_until(sim_time, timeout=600.0)
+                wall = time.monotonic() - t0
+                f.finish()
+            finally:
+                f.gcs.close()
+            stats = json.loads(f.stats_path.read_text())
+            result: dict[str, object] = {"sim_time_s": sim_time, "wall_s": wall, "real_time_factor": sim_time / wall,
+                                         "companion_loop": stats["loop"]}
+            if sub is not None:
+                times = [t for t, _ in sub.of("/telemetry") if t0 <= t <= t0 + wall]
+                span = times[-1] - times[0] if len(times) > 1 else float("nan")
+                result["telemetry"] = {"messages": len(times), "window_s": span,
+                                       "rate_hz": (len(times) - 1) / span if len(times) > 1 else 0.0,
+                                       "asked_hz": 20.0}
+            return result
+        finally:
+            if sub is not None:
+                sub.close()
+            procs.close()
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sim-time", type=float, default=42.0, help="mission seconds to fly through the processes [42]")
+    p.add_argument("--steps", type=int, default=15000, help="in-process control steps [15000 = 60 s]")
+    p.add_argument("--controller", default="cismc", choices=("cismc", "pid"))
+    p.add_argument("--state-source", default="standard", choices=("standard", "hil"))
+    p.add_argument("--mqtt", action="store_true", help="also measure the telemetry rate through a Mosquitto")
+    a = p.parse_args()
+    report = {"in_process": in_process(a.controller, a.steps),
+              "lockstep_two_processes": through_processes(a.sim_time, a.state_source, a.mqtt),
+              "cpus": os.cpu_count(), "load_average": os.getloadavg()}
+    print(json.dumps(report, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
