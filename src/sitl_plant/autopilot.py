@@ -381,14 +381,15 @@ class Autopilot:
     def _on_crash(self) -> None:
         v = self.vehicle
         reason, t = v.crash_reason, v.crash_time_s
-        if self.failsafe.active and self.failsafe.action == LOSS_LAND and reason == "ground impact":
+        landed = self.failsafe.active and self.failsafe.action == LOSS_LAND and reason == "ground impact"
+        self._end_mission()  # flushes the record before anyone hears of the end
+        if landed:
             self.landed_by_failsafe = True
+            self.armed = False
             self.statustext(mav.MAV_SEVERITY_ALERT,
                             f"failsafe: touched down at t={t:.3f}, vz {v.x[11]:.2f} m/s; disarmed")
-            self.armed = False
         else:
             self.statustext(mav.MAV_SEVERITY_EMERGENCY, f"crash: {reason} at t={t:.3f}")
-        self._end_mission()
         self.broadcast(self.builders.heartbeat())
 
     def _on_controls(self, time_usec: int, controls: tuple[float, ...] | list[float], mode: int,

@@ -109,6 +109,30 @@ class Peer:
         types = (types,) if isinstance(types, str) else types
         return [m for m in self.received if m.get_type() in types and (cond is None or cond(m))]
 
+    def texts(self) -> list[tuple[int, str]]:
+        """Every STATUSTEXT received so far, chunks (MAVLink 2 id / chunk_seq) joined: (severity, text)."""
+        out: list[tuple[int, str]] = []
+        parts: dict[int, list[str]] = {}
+        for m in self.find("STATUSTEXT"):
+            if m.id == 0:
+                out.append((m.severity, m.text))
+                continue
+            parts.setdefault(m.id, []).append(m.text)
+            if len(m.text) < 50:
+                out.append((m.severity, "".join(parts.pop(m.id))))
+        return out
+
+    def expect_text(self, prefix: str, timeout: float = 5.0) -> tuple[int, str]:
+        end = time.monotonic() + timeout
+        while True:
+            hits = [t for t in self.texts() if t[1].startswith(prefix)]
+            if hits:
+                return hits[-1]
+            left = end - time.monotonic()
+            if left <= 0:
+                raise AssertionError(f"no STATUSTEXT {prefix!r}... within {timeout} s; got {self.texts()}")
+            self.recv(min(left, 0.05))
+
     def collect(self, duration: float) -> list[Any]:
         out = []
         end = time.monotonic() + duration
@@ -117,6 +141,11 @@ class Peer:
             if m is not None:
                 out.append(m)
         return out
+
+    def poll(self) -> None:
+        """Take in whatever has arrived, without waiting (it lands in ``received`` and the inbox)."""
+        while self._pump(0.0):
+            pass
 
     def drain(self) -> None:
         self.inbox.clear()

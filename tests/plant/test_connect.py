@@ -74,8 +74,8 @@ def test_param_read_set_and_range(start_plant):
     g.send(M.MAVLink_param_set_message(1, 1, b"SIM_FAULT_GAMMA", 1.5, M.MAV_PARAM_TYPE_REAL32))
     pv = g.expect("PARAM_VALUE", cond=lambda m: m.param_id == "SIM_FAULT_GAMMA")
     assert pv.param_value == pytest.approx(0.3, abs=1e-7)
-    st = g.find("STATUSTEXT", cond=lambda m: "SIM_FAULT_GAMMA" in m.text)[-1]
-    assert "out of range" in st.text and st.severity == M.MAV_SEVERITY_WARNING
+    sev, text = g.expect_text("param: SIM_FAULT_GAMMA")
+    assert "out of range" in text and sev == M.MAV_SEVERITY_WARNING
     g.send(M.MAVLink_param_set_message(1, 1, b"SIM_FAULT_MOT", 2.5, M.MAV_PARAM_TYPE_REAL32))
     assert g.expect("PARAM_VALUE", cond=lambda m: m.param_id == "SIM_FAULT_MOT").param_value == 0.0
     # another system's parameters are not ours

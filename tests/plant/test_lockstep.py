@@ -1,0 +1,273 @@
+"""Lockstep and real-time flights through a real plant process with an in-test companion: the record, the frames,
+stale and duplicate answers, resends, companion loss, run-time faults, crash."""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from flight import (
+    ARMED,
+    HOVER_FRACTION,
+    altitude_control,
+    answer,
+    arm_and_start,
+    fly,
+    hover_items,
+    next_state,
+    upload,
+)
+
+from conftest import mavlink
+from quadrotor.airframe import load_airframe
+from quadrotor.geodetic import Home
+from quadrotor.wire import encode_hil, encode_standard
+from sitl_plant.record import HEADER
+
+pytestmark = pytest.mark.processes
+M = mavlink
+W2MAX = load_airframe("paper").w2_max
+AUTO_MISSION = (4 << 16) | (4 << 24)
+AUTO_LAND = (4 << 16) | (6 << 24)
+
+
+def read_record(path: Path) -> list[dict[str, float]]:
+    with open(path) as f:
+        r = csv.reader(f)
+        header = next(r)
+        assert ",".join(header) == HEADER
+        return [{k: (int(v) if k == "t_us" else float(v)) for k, v in zip(header, row, strict=True)} for row in r]
+
+
+def state_of(row: dict[str, float]) -> np.ndarray:
+    return np.array([row[k] for k in ("phi", "dphi", "theta", "dtheta", "psi", "dpsi", "x", "dx", "y", "dy", "z",
+                                      "dz")])
+
+
+def force_disarm(g) -> None:
+    assert g.command(400, 0, 21196).result == M.MAV_RESULT_ACCEPTED
+
+
+def test_hover_flight_record_and_frames(start_plant, tmp_path):
+    rec = tmp_path / "rec.csv"
+    p = start_plant("--record", str(rec))
+    g, c = p.gcs, p.comp
+    assert upload(g, hover_items(z=2.0, hold_s=5.0)) == M.MAV_MISSION_ACCEPTED
+    arm_and_start(g)
+    n = 1500  # 6 s of mission time: item 1 (t = 5 s) is reached, item 2 (t = 10 s) is not
+    seen = fly(c, n, z_ref=2.0)
+    assert [s.hsq.time_usec for s in seen] == [k * 4000 for k in range(n)]
+    hb = g.expect("HEARTBEAT")
+    assert hb.custom_mode == AUTO_MISSION and hb.base_mode & ARMED and hb.system_status == M.MAV_STATE_ACTIVE
+    # the plan cannot change under a running mission
+    g.send(M.MAVLink_mission_count_message(1, 1, 1, 0))
+    assert g.expect("MISSION_ACK").type == M.MAV_MISSION_DENIED
+    force_disarm(g)
+    rows = read_record(rec)
+    assert len(rows) == n
+    assert [r["t_us"] for r in rows] == [k * 4000 for k in range(n)]
+    home = Home()
+    for k in (0, 1, 300, 777, n - 1):
+        x = state_of(rows[k])
+        s, h = encode_standard(x), encode_hil(x, home)
+        st = seen[k]
+        assert (st.lpn.x, st.lpn.y, st.lpn.z, st.lpn.vz) == (s["x"], s["y"], s["z"], s["vz"])
+        assert (st.att.roll, st.att.pitch, st.att.yaw) == (s["roll"], s["pitch"], s["yaw"])
+        assert (st.hsq.lat, st.hsq.lon, st.hsq.alt, st.hsq.vz) == (h.lat, h.lon, h.alt, h.vz)
+        u = altitude_control(-st.lpn.z, -st.lpn.vz, 2.0)
+        w2 = float(np.float32(u)) * W2MAX  # the command went over the wire as float32
+        assert [rows[k][f"w2_cmd_{i}"] for i in range(1, 5)] == [w2] * 4
+        assert [rows[k][f"w2_{i}"] for i in range(1, 5)] == [w2] * 4
+        assert [rows[k][f"w2_cap_{i}"] for i in range(1, 5)] == [W2MAX] * 4
+    z = np.array([r["z"] for r in rows])
+    assert z[0] == 0.0 and z.max() > 1.8 and abs(z[-1] - 2.0) < 0.05  # lifted off and hovers at 2 m
+    # GCS stream, sim-time stamped: LOCAL_POSITION_NED.z = -z and relative_alt = 1000 z of the record's row
+    checked = 0
+    for m in g.find(("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT")):
+        k = m.time_boot_ms // 4
+        if m.time_boot_ms % 4 or not 0 < k < n:
+            continue
+        zk = rows[k]["z"]
+        if m.get_type() == "LOCAL_POSITION_NED":
+            assert m.z == float(np.float32(-zk))
+        else:
+            assert m.relative_alt == round(1000.0 * zk)
+            assert m.alt == encode_hil(state_of(rows[k]), home).alt
+        checked += 1
+    assert checked > 100
+    final = [m for m in g.find("GLOBAL_POSITION_INT") if m.time_boot_ms > 5500]
+    assert final and all(abs(m.relative_alt - 2000) <= 50 for m in final)
+    assert all(abs(m.z + 2.0) <= 0.05 for m in g.find("LOCAL_POSITION_NED") if m.time_boot_ms > 5500)
+    # mission progress is the plant's: items reached when mission time passes t_i
+    assert [m.seq for m in g.find("MISSION_ITEM_REACHED")] == [0, 1]
+    assert g.find("MISSION_CURRENT")[-1].seq == 1
+    # ATTITUDE on the GCS link at 20 Hz of simulated time: ~120 in 6 s
+    assert 100 <= len([m for m in g.find("ATTITUDE") if 0 < m.time_boot_ms <= 6000]) <= 125
+
+
+def test_duplicate_stale_unarmed_answers_and_resend(start_plant, tmp_path):
+    rec = tmp_path / "rec.csv"
+    p = start_plant("--record", str(rec), "--resend-timeout", "40")
+    g, c = p.gcs, p.comp
+    assert upload(g, hover_items()) == M.MAV_MISSION_ACCEPTED
+    arm_and_start(g)
+    st = next_state(c)
+    assert st.hsq.time_usec == 0
+    u = HOVER_FRACTION * 1.1
+    answer(c, 0, u)
+    answer(c, 0, u)  # duplicate: must not advance time twice
+    answer(c, 123, u)  # stale
+    st = next_state(c)
+    while st.hsq.time_usec == 0:  # resends of state 0 that crossed our answer
+        st = next_state(c)
+    assert st.hsq.time_usec == 4000
+    # no answer for 4000 yet: the plant resends the same state (every 40 ms) and does not move on
+    t0 = time.monotonic()
+    times = []
+    while time.monotonic() - t0 < 0.4:
+        m = c.recv(0.1)
+        if m is not None and m.get_type() == "HIL_STATE_QUATERNION":
+            times.append(m.time_usec)
+    assert times and set(times) == {4000}
+    assert 5 <= len(times) <= 12
+    answer(c, 4000, u, mode=0)  # the companion does not fly yet: ignored
+    c.drain()
+    assert next_state(c).hsq.time_usec == 4000
+    answer(c, 4000, u)
+    st = next_state(c)
+    while st.hsq.time_usec == 4000:  # a resend may have been in flight
+        st = next_state(c)
+    assert st.hsq.time_usec == 8000
+    force_disarm(g)
+    rows = read_record(rec)
+    assert [r["t_us"] for r in rows] == [0, 4000]
+    assert rows[1]["w2_cmd_1"] == float(np.float32(u)) * W2MAX
+    assert p.stop() == 0
+    assert "2 answers" in p.log() and "2 stale" in p.log() and "1 unarmed" in p.log()
+
+
+@pytest.mark.parametrize("action", ["land", "terminate"])
+def test_companion_loss_failsafe(start_plant, tmp_path, action):
+    rec = tmp_path / "rec.csv"
+    p = start_plant("--record", str(rec), "--loss-timeout", "0.3", "--loss-action", action)
+    g, c = p.gcs, p.comp
+    assert upload(g, hover_items(z=1.0)) == M.MAV_MISSION_ACCEPTED
+    arm_and_start(g)
+    fly(c, 750, z_ref=1.0)  # 3 s: airborne at ~1 m; then the companion goes quiet
+    t0 = time.monotonic()
+    sev, text = g.expect_text("failsafe: companion lost", timeout=3.0)
+    assert 0.25 <= time.monotonic() - t0 <= 1.5
+    assert sev == M.MAV_SEVERITY_CRITICAL
+    assert text.endswith(f"action: {action}")
+    ss = g.expect("SYS_STATUS")
+    ctl = M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    assert ss.onboard_control_sensors_present & ctl == ctl and not ss.onboard_control_sensors_health & ctl
+    if action == "land":
+        hb = g.expect("HEARTBEAT", cond=lambda m: m.custom_mode == AUTO_LAND)
+        assert hb.system_status == M.MAV_STATE_CRITICAL and hb.base_mode & ARMED
+        g.expect_text("failsafe: touched down", timeout=10.0)
+    else:
+        hb = g.expect("HEARTBEAT", cond=lambda m: m.system_status == M.MAV_STATE_FLIGHT_TERMINATION)
+        assert not hb.base_mode & ARMED
+        sev, _ = g.expect_text("crash: ground impact", timeout=10.0)
+        assert sev == M.MAV_SEVERITY_EMERGENCY
+    g.expect("HEARTBEAT", cond=lambda m: not m.base_mode & ARMED)
+    rows = read_record(rec)
+    assert [r["t_us"] for r in rows] == [k * 4000 for k in range(len(rows))]
+    after = rows[750:]
+    assert after, "the plant kept stepping on its own after the loss"
+    expect_w2 = 0.9 * load_airframe("paper").hover_w2 if action == "land" else 0.0
+    assert all(r["w2_cmd_1"] == expect_w2 and r["w2_cmd_4"] == expect_w2 for r in after[1:])
+    assert rows[-1]["z"] < 0.05
+
+
+def test_fault_set_at_run_time_caps_motor_from_onset(start_plant, tmp_path):
+    rec = tmp_path / "rec.csv"
+    p = start_plant("--record", str(rec))
+    g, c = p.gcs, p.comp
+    for name, v in (("SIM_FAULT_T", 0.5), ("SIM_FAULT_GAMMA", 0.3), ("SIM_FAULT_MOT", 1.0)):
+        g.send(M.MAVLink_param_set_message(1, 1, name.encode(), v, M.MAV_PARAM_TYPE_REAL32))
+        g.expect("PARAM_VALUE", cond=lambda m, n=name: m.param_id == n)
+    assert upload(g, hover_items()) == M.MAV_MISSION_ACCEPTED
+    arm_and_start(g)
+    fly(c, 250)
+    sev, text = g.expect_text("fault:")
+    assert sev == M.MAV_SEVERITY_CRITICAL
+    assert text == "fault: motor 1 hard-over gamma 0.3 active at t=0.500"
+    g.drain()
+    assert g.expect("HEARTBEAT").system_status == M.MAV_STATE_CRITICAL
+    force_disarm(g)
+    rows = read_record(rec)
+    cap = (1.0 - float(np.float32(0.3))) * W2MAX
+    # period k's last physics substep is at 4k + 3 ms: the cap acts from the period starting at 500 ms
+    assert all(r["w2_cap_1"] == W2MAX for r in rows if r["t_us"] < 500_000)
+    assert all(r["w2_cap_1"] == cap for r in rows if r["t_us"] >= 500_000)
+    assert all(r["w2_cap_2"] == W2MAX for r in rows)
+    assert all(r["w2_1"] <= cap for r in rows if r["t_us"] >= 500_000)
+
+
+def test_nan_commands_clamped_once_then_crash(start_plant, tmp_path):
+    p = start_plant("--fault-motor", "2", "--gamma", "0.2", "--fault-time", "100")
+    g, c = p.gcs, p.comp
+    assert upload(g, hover_items()) == M.MAV_MISSION_ACCEPTED
+    arm_and_start(g)
+    fly(c, 400)
+    for _ in range(1000):  # motors off: ~1.5 s of mission time to fall from 2 m
+        st = next_state(c, timeout=1.0)
+        answer(c, st.hsq.time_usec, [math.nan, -math.inf, -1.0, 0.0])
+        g.poll()
+        if any(t.startswith("crash:") for _, t in g.texts()):
+            break
+    sev, crash = g.expect_text("crash:")
+    assert sev == M.MAV_SEVERITY_EMERGENCY and "ground impact" in crash
+    clamped = [t for _, t in g.texts() if t.startswith("actuators: clamped")]
+    assert len(clamped) == 1 and "clamped 3" in clamped[0]
+    g.drain()
+    assert g.expect("HEARTBEAT").system_status == M.MAV_STATE_EMERGENCY
+    assert not [t for _, t in g.texts() if t.startswith("fault:")]  # onset at 100 s never came
+    c.drain()
+    later = [m.time_usec for m in c.collect(0.5) if m.get_type() == "HIL_STATE_QUATERNION"]
+    assert later and max(later) <= crash_time_us(crash)  # stepping stopped at the crash
+    assert g.command(400, 1).result == M.MAV_RESULT_DENIED
+
+
+def crash_time_us(text: str) -> int:
+    return round(float(text.split("t=")[1]) * 1e6)
+
+
+def test_mission_restart_keeps_vehicle_restarts_time(start_plant):
+    p = start_plant()
+    g, c = p.gcs, p.comp
+    assert upload(g, hover_items()) == M.MAV_MISSION_ACCEPTED
+    arm_and_start(g)
+    last = fly(c, 500)[-1]
+    assert g.command(300, 0, 0).result == M.MAV_RESULT_ACCEPTED
+    st = next_state(c)
+    while st.hsq.time_usec != 0:
+        st = next_state(c)
+    assert abs(st.hsq.alt - last.hsq.alt) < 100  # same vehicle, mm
+    assert st.lpn.z < -1.0
+
+
+def test_realtime_paced_by_wall_clock(start_plant):
+    p = start_plant("--realtime", "--loss-timeout", "0.5")
+    g, c = p.gcs, p.comp
+    assert upload(g, hover_items()) == M.MAV_MISSION_ACCEPTED
+    arm_and_start(g)
+    t0 = time.monotonic()
+    first = last = None
+    while time.monotonic() - t0 < 1.0:
+        m = c.recv(0.2)
+        if m is not None and m.get_type() == "HIL_STATE_QUATERNION":
+            first = first if first is not None else m.time_usec
+            last = m.time_usec
+            answer(c, m.time_usec, HOVER_FRACTION * 1.05)
+    assert first is not None and last is not None
+    sim = (last - first) * 1e-6
+    assert 0.8 <= sim <= 1.1  # ~1 s of simulated time in ~1 s of wall time
+    _, text = g.expect_text("failsafe: companion lost", timeout=3.0)
+    assert text.endswith("action: land")
