@@ -215,3 +215,24 @@ def test_square_file_matches_the_built_items():
 
     items = list(load_mission(missions_dir() / "square.plan").items)
     assert [(i.x, i.y, i.z, i.param1) for i in items] == [(i.x, i.y, i.z, i.param1) for i in square_items()]
+
+
+def test_real_time_plant_is_flown_too(procs):
+    """--realtime: the plant paces itself by the wall clock and holds the last command; the companion answers every
+    state it gets and the vehicle follows the mission."""
+    items = items_from_points([(0, 0, 0, 0), (2, 0, 0, 1.0), (4, 0, 0, 1.0)], Home())
+    f = start_flight(procs, items, plant_args=("--realtime",))
+    try:
+        t0 = time.monotonic()
+        f.start_mission()
+        f.fly_until(4.0, timeout=20.0)
+        wall = time.monotonic() - t0
+        f.finish()
+    finally:
+        f.gcs.close()
+    assert wall > 3.5  # it really ran at the wall clock's pace
+    header, rec = read_plant_record(f.plant_record)
+    assert len(rec) >= 990 and abs(rec[-1, header.index("z")] - 1.0) < 0.1
+    stats = json.loads(f.stats_path.read_text())
+    assert stats["loop"]["controller_updates"] >= 0.95 * len(rec)
+    assert not any(s.startswith(("crash", "failsafe")) for s in f.gcs.statustexts)

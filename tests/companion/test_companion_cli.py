@@ -1,0 +1,46 @@
+"""The command line: --help, and one clear line with exit status 2 for each bad value."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from companion_stack import child_env, free_udp_port
+
+BAD = {
+    ("--controller", "lqr"): "--controller 'lqr' is not known; allowed: cismc, pid",
+    ("--rate", "300"): "control rate 300.0 Hz gives a period of 3333.33",
+    ("--state-source", "gps"): "state source 'gps' is not known; allowed: standard, hil",
+    ("--pid-preset", "nope"): "PID preset 'nope' is not known; allowed: per-degree",
+    ("--mqtt", "http://broker"): "scheme must be mqtt:// or mqtts://",
+    ("--home", "47.3,8.5"): "must be LAT,LON,ALT",
+    ("--reference", "spline"): "reference reading 'spline' is not known; allowed: ramp, step, step-ahead",
+    ("--airframe", "zeppelin"): "airframe 'zeppelin' is neither a preset nor a file",
+    ("--connect", "tcp:127.0.0.1:5760"): "connection 'tcp:127.0.0.1:5760' is not supported; allowed: udpin:",
+}
+
+
+def test_help_explains_the_options():
+    r = subprocess.run([sys.executable, "-m", "companion", "--help"], capture_output=True, text=True,
+                       env=child_env(), timeout=60)
+    assert r.returncode == 0
+    for opt in ("--connect", "--controller", "--state-source", "--mqtt", "--record", "udpin:0.0.0.0:14540"):
+        assert opt in r.stdout
+
+
+def test_bad_values_give_one_line_and_exit_2():
+    procs = {args: subprocess.Popen([sys.executable, "-m", "companion", "--connect",
+                                     f"udpin:127.0.0.1:{free_udp_port()}", *args], stdout=subprocess.PIPE,
+                                    stderr=subprocess.PIPE, text=True, env=child_env())
+             for args in BAD}
+    try:
+        for args, message in BAD.items():
+            out, err = procs[args].communicate(timeout=60)
+            assert procs[args].returncode == 2, (args, out, err)
+            lines = [ln for ln in err.splitlines() if ln.startswith("companion:")]
+            assert len(lines) == 1 and message in lines[0], (args, err)
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
