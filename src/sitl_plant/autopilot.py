@@ -564,6 +564,10 @@ class Autopilot:
             self.tlog.close()
         for lk in self.links:
             lk.close()
+        for lk in self.links:
+            st = lk.stats
+            log.info("link %s: %d packets in, %d bad, %d rejected (unsigned or bad signature), %d packets out",
+                     lk.name, st.rx_packets, st.rx_bad, st.rx_rejected_unsigned, st.tx_packets)
         c = self.counters
         log.info("plant down: %d states sent, %d answers, %d resends, %d stale, %d unarmed, %d clamped",
                  c.states_sent, c.answers, c.resends, c.stale_answers, c.unarmed_answers, c.clamped_values)

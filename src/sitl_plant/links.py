@@ -142,7 +142,7 @@ class Link:
         """All good messages in one datagram. A MAVLink frame never spans datagrams, so the parser starts empty."""
         mav = self.mav
         sig = mav.signing
-        rejected_before = sig.reject_count + sig.badsig_count
+        rejected_before = sig.reject_count
         msgs: list[Any] = []
         try:
             got = mav.parse_buffer(data) or []
@@ -161,7 +161,7 @@ class Link:
                 self.stats.rx_bad += 1
                 continue
             msgs.append(m)
-        rejected = sig.reject_count + sig.badsig_count - rejected_before
+        rejected = sig.reject_count - rejected_before
         if rejected and self.signed:
             self.stats.rx_rejected_unsigned += rejected
             self.stats.rx_bad -= min(self.stats.rx_bad, rejected)
