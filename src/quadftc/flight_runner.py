@@ -23,7 +23,7 @@ import numpy as np
 
 from companion.reference import mode_code, reference_at
 from quadftc.flight_data import FlightData
-from quadftc.gcs import GroundStation, GroundStationError, result_text, state_text
+from quadftc.gcs import GroundStation, GroundStationError, mavlink, result_text, state_text
 from quadftc.processes import Children
 from quadftc.progress import Progress
 from quadftc.scenario import Scenario
@@ -277,7 +277,7 @@ class FlightRunner:
                                  t / elapsed if elapsed > 0.5 else None)
             if t > last_t:
                 last_t, last_progress_wall = t, now
-            if v.crash_text is not None or v.system_status == 5:  # MAV_STATE_EMERGENCY
+            if v.crash_text is not None or v.system_status == mavlink.MAV_STATE_EMERGENCY:
                 self.plant_crash = v.crash_text or f"system status {state_text(v.system_status)}"
                 self.end_reason = f"the plant reported a crash: {self.plant_crash}"
                 return
@@ -356,7 +356,7 @@ class FlightRunner:
             "plant_record_rows": flight.rows_recorded,
         }
         if stats is not None:
-            extra["clip_counts"] = stats.get("clip_counts")
+            extra["companion_clip_counts"] = stats.get("clip_counts")  # every update, the overrun included
             extra["companion_loop"] = stats.get("loop")
             extra["companion_link"] = stats.get("link")
         if self.plant_crash:
