@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import itertools
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -69,14 +71,11 @@ def test_tlog_both_directions_readable_by_mavlogdump(start_plant, tmp_path):
     n_act = sum(1 for line in r.stdout.splitlines() if "HIL_ACTUATOR_CONTROLS" in line)
     assert n_act == 100
     # timestamps: 8-byte big-endian microseconds, non-decreasing, now-ish
-    import os
-    os.environ["MAVLINK20"] = "1"
     from pymavlink import mavutil
     mlog = mavutil.mavlink_connection(str(tlog))
     stamps = []
     while (m := mlog.recv_match()) is not None:
         stamps.append(m._timestamp)
     assert len(stamps) > 500
-    assert all(b >= a for a, b in zip(stamps, stamps[1:], strict=False))
-    import time as _time
-    assert abs(stamps[-1] - _time.time()) < 120
+    assert all(b >= a for a, b in itertools.pairwise(stamps))
+    assert abs(stamps[-1] - time.time()) < 120
