@@ -126,7 +126,10 @@ class MavLink:
             self.stats.rx_messages += 1
             if self.mode == "udpin" and msg.get_srcSystem() == self.vehicle_system:
                 self.peer = addr
-            self.on_message(msg, t_recv)
+            try:
+                self.on_message(msg, t_recv)
+            except Exception:  # one message that cannot be handled must not cost the rest of the datagram
+                log.exception("error handling %s from %s", msg.get_type(), addr)
 
     def send(self, msg: Any) -> bool:
         """Pack and send one message to the vehicle; False if there is nowhere to send it yet."""

@@ -44,6 +44,8 @@ class LockstepResponder:
     def start_mission(self) -> None:
         """A new mission: the controller starts from zero state."""
         self.controller.reset()
+        if self.record is not None:
+            self.record.restart()
         self._last_t_us = None
         self._cached = (ZERO_CONTROLS, 0)
 

@@ -1,7 +1,8 @@
 """The companion's full-rate record: one CSV row per controller update, floats written so they read back exactly.
 
-The ground merges it with the plant's record by ``t_us``. Rows are buffered and written in blocks, at disarm and
-at shutdown (SIGTERM), so the control loop does not wait on the disk every period.
+The ground merges it with the plant's record by ``t_us``. Like the plant's record, each mission starts the file
+anew (truncated, header first), so the two always describe the same flight. Rows are buffered and written in
+blocks, when the mission stops (disarm) and at shutdown (SIGTERM), so the control loop does not wait on the disk.
 """
 
 from __future__ import annotations
@@ -41,6 +42,17 @@ class FlightRecord:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    def restart(self) -> None:
+        """A new mission: the file starts again with the header."""
+        if self._file is None:
+            return
+        self._rows.clear()
+        self._file.seek(0)
+        self._file.truncate()
+        self._file.write(HEADER + "\n")
+        self._file.flush()
+        self.rows_written = 0
 
     def add(self, t_us: int, out: np.ndarray) -> None:
         self._rows.append((t_us, out[OUT_INDEX]))

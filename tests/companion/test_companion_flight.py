@@ -52,7 +52,11 @@ def assert_matches_in_process(plant_csv, companion_csv, source="standard", law="
 
 
 def test_square_through_the_processes_equals_the_in_process_loop(procs):
-    f = start_flight(procs)
+    from quadftc.mission_files import load_mission
+    from quadrotor.resources import missions_dir
+
+    square = list(load_mission(missions_dir() / "square.plan").items)  # the file a user uploads
+    f = start_flight(procs, square)
     try:
         t0 = time.monotonic()
         f.start_mission()
@@ -62,7 +66,7 @@ def test_square_through_the_processes_equals_the_in_process_loop(procs):
         f.finish()
     finally:
         f.gcs.close()
-    n, xs = assert_matches_in_process(f.plant_record, f.companion_record)
+    n, xs = assert_matches_in_process(f.plant_record, f.companion_record, items=square)
     assert n * 0.004 >= 42.0
     # and it flew the square: at t = 40 s it is back over home at 2 m
     k40 = 10000

@@ -135,3 +135,15 @@ def test_record_reads_back_bit_exactly(tmp_path):
     assert t.tolist() == [0, 4000, 8000]
     np.testing.assert_array_equal(v, np.array(rows))
     assert math.isfinite(v.sum())
+
+
+def test_each_mission_starts_the_record_anew(tmp_path):
+    with FlightRecord(tmp_path / "c.csv") as rec:
+        r = LockstepResponder(controller(), LoopStats(0.004), rec)
+        for k in range(3):
+            r.answer(hover_state(k * 4000), True)
+        r.start_mission()
+        for k in range(2):
+            r.answer(hover_state(k * 4000), True)
+    t, v = read_record(tmp_path / "c.csv")
+    assert t.tolist() == [0, 4000] and v.shape == (2, 24)
