@@ -2,9 +2,7 @@
 attitude controllers -> actuator saturation filter -> inverse mixer (Eq. 2) -> normalised motor commands.
 
 One kernel, :func:`control_step`, runs it for one vehicle and one control period; the daemon, the in-process
-simulation and the batched sweep all call it, so every path computes the same numbers. Law ``aftc`` (issue 8,
-:mod:`companion.aftc`) is CISMC until its fault detection fires, then reallocates the motors within the estimated
-limits (:mod:`companion.allocation`) and gives yaw up when it must. :class:`Controller` is
+simulation and the batched sweep all call it, so every path computes the same numbers. :class:`Controller` is
 the plain object around it, with one ``update(t, state)`` in the manner of RotorPy.
 """
 
@@ -15,27 +13,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from companion.aftc import (
-    AP_ATT,
-    AP_B,
-    AP_D,
-    AP_IZ,
-    AP_LB,
-    AP_YAW_LEAD,
-    N_ASTATE,
-    S_ALLOC_FLAGS,
-    S_CAPS,
-    S_MODE,
-    S_TPSI_ACH,
-    AftcConfig,
-    aftc_vector,
-    load_aftc_config,
-    motor_caps,
-    relaxed_reference_derivatives,
-)
-from companion.allocation import ALLOC_ROLL_PITCH, ALLOC_THRUST, ALLOC_YAW, allocate
 from companion.cascade import YAW_FOR_INVERSION, attitude_reference
-from companion.fdi import fdi_step
 from companion.cismc import cismc_channel
 from companion.gains import PidGains, load_cismc_gains, load_pid_gains
 from companion.pid import pid_channel
@@ -68,15 +46,12 @@ from quadrotor.model import (
     rotational_drag,
 )
 
-LAWS = ("cismc", "pid", "aftc")
-LAW_CISMC, LAW_PID, LAW_AFTC = 0, 1, 2
+LAWS = ("cismc", "pid")
+LAW_CISMC, LAW_PID = 0, 1
 
 # Controller state vector.
 C_SIGMA, C_INTEGRAL, C_USAT, C_W2, C_CLIP_U1, C_CLIP_ASIN, C_CLIP_W2 = 0, 6, 12, 16, 20, 21, 22
-C_AFTC = 23  # the aftc law's block (companion.aftc: S_* offsets)
-N_CSTATE = C_AFTC + N_ASTATE
-# ESC input vector: [rpm1..rpm4, fresh] (quadrotor.esc).
-N_ESC = 5
+N_CSTATE = 23
 # Output vector.
 O_UCMD, O_USAT, O_W2, O_REF, O_PHID, O_THETAD = 0, 4, 8, 12, 22, 23
 N_OUT = 24
@@ -98,7 +73,6 @@ class ControllerConfig:
     cos_min: float = 0.1
     cismc_gains: str | None = None  # path; default configs/controllers/cismc.yaml
     pid_gains: str | None = None  # path; default configs/controllers/pid.yaml
-    aftc: str | None = None  # path; default configs/controllers/aftc.yaml
 
     def __post_init__(self) -> None:
         if self.law not in LAWS:
@@ -119,20 +93,12 @@ class ControllerConfig:
 @kernel
 def control_step(law: int, t: float, xm: np.ndarray, times: np.ndarray, points: np.ndarray, yaws: np.ndarray,
                  ref_mode: int, cis: np.ndarray, pidg: np.ndarray, opts: np.ndarray, p: np.ndarray,
-                 lim: np.ndarray, minv: np.ndarray, w2_max: float, dt: float, esc: np.ndarray, aft: np.ndarray,
-                 cst: np.ndarray, out: np.ndarray) -> None:
+                 lim: np.ndarray, minv: np.ndarray, w2_max: float, dt: float, cst: np.ndarray,
+                 out: np.ndarray) -> None:
     """One control period for one vehicle: measured state ``xm`` at mission time ``t`` -> ``out``.
 
-    ``cst`` (controller, filter and counter state) is updated in place. ``esc`` is the ESC telemetry input
-    ([rpm1..4, fresh], used by law aftc only), ``aft`` the aftc parameter vector (companion.aftc).
+    ``cst`` (controller, filter and counter state) is updated in place.
     """
-    ast = cst[C_AFTC:C_AFTC + N_ASTATE]
-    active = False
-    relaxed = False
-    if law == 2:
-        fdi_step(ast, xm, esc, cst[C_W2:C_W2 + 4], p, aft, dt, t)
-        active = ast[S_MODE] != 0.0
-        relaxed = ast[S_MODE] == 2.0
     ref = out[O_REF:O_REF + N_REF]
     reference_at(t, times, points, yaws, ref_mode, ref)
     phi, dphi, theta, dtheta, psi, dpsi = xm[0], xm[1], xm[2], xm[3], xm[4], xm[5]
@@ -144,11 +110,9 @@ def control_step(law: int, t: float, xm: np.ndarray, times: np.ndarray, points: 
     u_cmd = out[O_UCMD:O_UCMD + 4]
     psi_ref = ref[9]
     yaw_inv = psi if opts[OPT_YAW_MEASURED] != 0.0 else psi_ref
-    if active:
-        yaw_inv = psi + dpsi * aft[AP_YAW_LEAD]
 
     # Outer loop: z gives u1, then x and y give the virtual inputs u_x, u_y.
-    if law != 1:
+    if law == 0:
         u1, cst[C_SIGMA + 2] = cismc_channel(xm[10] - ref[2], xm[11] - ref[5], p[P_H11] * xm[11] - g - ref[8],
                                             cos_tilt / m, cst[C_SIGMA + 2], cis[2, 0], cis[2, 1], cis[2, 2],
                                             cis[2, 3], dt)
@@ -161,7 +125,7 @@ def control_step(law: int, t: float, xm: np.ndarray, times: np.ndarray, points: 
     if u1_div < opts[OPT_U1_MIN]:
         u1_div = opts[OPT_U1_MIN]
         cst[C_CLIP_U1] += 1.0
-    if law != 1:
+    if law == 0:
         ux, cst[C_SIGMA + 0] = cismc_channel(xm[6] - ref[0], xm[7] - ref[3], p[P_H9] * xm[7] - ref[6], u1_div / m,
                                             cst[C_SIGMA + 0], cis[0, 0], cis[0, 1], cis[0, 2], cis[0, 3], dt)
         uy, cst[C_SIGMA + 1] = cismc_channel(xm[8] - ref[1], xm[9] - ref[4], p[P_H10] * xm[9] - ref[7],
@@ -185,29 +149,16 @@ def control_step(law: int, t: float, xm: np.ndarray, times: np.ndarray, points: 
                - math.sqrt(max(w2[3], 0.0)))
     drag_abs = p[P_DRAG_ABS]
     e_psi = wrap_pi(psi - psi_ref)  # NOTES #17: the yaw error is wrapped
-    if law != 1:
+    if law == 0:
         f_phi = p[P_H1] * dtheta * dpsi - p[P_JR_IX] * omega_r * dtheta + p[P_H3] * rotational_drag(dphi, drag_abs)
         f_theta = p[P_H4] * dphi * dpsi + p[P_JR_IY] * omega_r * dphi + p[P_H6] * rotational_drag(dtheta, drag_abs)
         f_psi = p[P_H7] * dphi * dtheta + p[P_H8] * rotational_drag(dpsi, drag_abs)
-        if active:
-            # Track the (rotating) references with their derivatives; yaw is held or, relaxed, given up.
-            ddpsi = f_psi + ast[S_TPSI_ACH] / aft[AP_IZ]
-            dphi_d, ddphi_d, dtheta_d, ddtheta_d = relaxed_reference_derivatives(ux, uy, yaw_inv, dpsi, ddpsi)
-            g_ = aft[AP_ATT:AP_ATT + 8]
-            tphi, cst[C_SIGMA + 3] = cismc_channel(phi - phi_d, dphi - dphi_d, f_phi - ddphi_d, p[P_HB1],
-                                                  cst[C_SIGMA + 3], g_[0], g_[1], g_[2], g_[3], dt)
-            ttheta, cst[C_SIGMA + 4] = cismc_channel(theta - theta_d, dtheta - dtheta_d, f_theta - ddtheta_d,
-                                                    p[P_HB2], cst[C_SIGMA + 4], g_[4], g_[5], g_[6], g_[7], dt)
-        else:
-            tphi, cst[C_SIGMA + 3] = cismc_channel(phi - phi_d, dphi, f_phi, p[P_HB1], cst[C_SIGMA + 3], cis[3, 0],
-                                                  cis[3, 1], cis[3, 2], cis[3, 3], dt)
-            ttheta, cst[C_SIGMA + 4] = cismc_channel(theta - theta_d, dtheta, f_theta, p[P_HB2], cst[C_SIGMA + 4],
-                                                    cis[4, 0], cis[4, 1], cis[4, 2], cis[4, 3], dt)
-        if relaxed:
-            tpsi = 0.0
-        else:
-            tpsi, cst[C_SIGMA + 5] = cismc_channel(e_psi, dpsi, f_psi, p[P_HB3], cst[C_SIGMA + 5], cis[5, 0],
-                                                  cis[5, 1], cis[5, 2], cis[5, 3], dt)
+        tphi, cst[C_SIGMA + 3] = cismc_channel(phi - phi_d, dphi, f_phi, p[P_HB1], cst[C_SIGMA + 3], cis[3, 0],
+                                              cis[3, 1], cis[3, 2], cis[3, 3], dt)
+        ttheta, cst[C_SIGMA + 4] = cismc_channel(theta - theta_d, dtheta, f_theta, p[P_HB2], cst[C_SIGMA + 4],
+                                                cis[4, 0], cis[4, 1], cis[4, 2], cis[4, 3], dt)
+        tpsi, cst[C_SIGMA + 5] = cismc_channel(e_psi, dpsi, f_psi, p[P_HB3], cst[C_SIGMA + 5], cis[5, 0],
+                                              cis[5, 1], cis[5, 2], cis[5, 3], dt)
     else:
         tphi, cst[C_INTEGRAL + 3] = pid_channel(phi_d - phi, -dphi, cst[C_INTEGRAL + 3], pidg[3, 0], pidg[3, 1],
                                                 pidg[3, 2], dt)
@@ -224,20 +175,7 @@ def control_step(law: int, t: float, xm: np.ndarray, times: np.ndarray, points: 
     u_sat = cst[C_USAT:C_USAT + 4]
     saturation_filter(u_cmd, u_sat, lim, dt)
     out_w2 = out[O_W2:O_W2 + 4]
-    if active:
-        # Reconfigured output stage: constrained allocation within the estimated limits, never outside them.
-        caps = ast[S_CAPS:S_CAPS + 4]
-        motor_caps(ast, aft, caps)
-        flags = allocate(u_sat, caps, aft[AP_B], aft[AP_LB], aft[AP_D], out_w2)
-        if flags & ALLOC_THRUST:
-            ast[S_ALLOC_FLAGS] += 1.0
-        if flags & ALLOC_ROLL_PITCH:
-            ast[S_ALLOC_FLAGS + 1] += 1.0
-        if flags & ALLOC_YAW:
-            ast[S_ALLOC_FLAGS + 2] += 1.0
-        ast[S_TPSI_ACH] = aft[AP_D] * (out_w2[0] - out_w2[1] + out_w2[2] - out_w2[3])
-    else:
-        apply4(minv, u_sat, out_w2)
+    apply4(minv, u_sat, out_w2)
     for i in range(4):
         v = out_w2[i]
         if v < 0.0 or v > w2_max:
