@@ -28,7 +28,7 @@ from companion.controller import (
     C_SIGMA,
     C_USAT,
     C_W2,
-    LAW_CISMC,
+    LAW_PID,
     O_PHID,
     O_REF,
     O_THETAD,
@@ -77,7 +77,7 @@ def _errors(ch: int, out: np.ndarray, xm: np.ndarray) -> tuple[float, float]:
 
 def _bracket(new: Controller, ch: int, out: np.ndarray, xm: np.ndarray) -> tuple[float, float] | None:
     """Two integrator values between which the channel's command is affine; None if it has no integrator."""
-    if new.law == LAW_CISMC:
+    if new.law != LAW_PID:  # CISMC channels (also under laws built on CISMC)
         k0, k1, _, mu = new.cismc[ch]
         e1, e2 = _errors(ch, out, xm)
         return (-mu - k1 * e1 - e2) / k0, (mu - k1 * e1 - e2) / k0
@@ -88,7 +88,7 @@ def _bracket(new: Controller, ch: int, out: np.ndarray, xm: np.ndarray) -> tuple
 
 def _solve(new: Controller, t: float, xm: np.ndarray, cst: np.ndarray, channels: list[int], targets: list[float],
            observe: object, base_out: np.ndarray) -> None:
-    base = C_SIGMA if new.law == LAW_CISMC else C_INTEGRAL
+    base = C_SIGMA if new.law != LAW_PID else C_INTEGRAL
     brackets = {ch: _bracket(new, ch, base_out, xm) for ch in channels}
     live = [ch for ch in channels if brackets[ch] is not None]
     if not live:
@@ -106,7 +106,7 @@ def _solve(new: Controller, t: float, xm: np.ndarray, cst: np.ndarray, channels:
         if slope == 0.0 or not math.isfinite(slope):
             continue
         frac = (targets[j] - ya[j]) / slope
-        if new.law == LAW_CISMC:
+        if new.law != LAW_PID:  # CISMC channels (also under laws built on CISMC)
             frac = min(max(frac, 0.0), 1.0)
         cst[base + ch] = a + frac * (b - a)
 
