@@ -7,13 +7,18 @@ during the test are compared with a snapshot taken at its start.
 
 from __future__ import annotations
 
+import json
 import shutil
 import socket
 import subprocess
+import threading
+import time
 import uuid
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import paho.mqtt.client as mqtt
 
 REPO = Path(__file__).resolve().parents[2]
 ENGINE_SCRIPT = REPO / "scripts" / "docker-engine"
@@ -117,3 +122,62 @@ class Resources:
             docker("volume", "rm", "-f", vol, timeout=30, check=False)
         return ([f"container {c}" for c in self.containers()] + [f"network {n}" for n in self.networks()]
                 + [f"volume {v}" for v in self.new_volumes()])
+
+
+class MqttRecorder:
+    """A paho client on the host that records what arrives on one topic filter (through a published port)."""
+
+    def __init__(self, port: int, topic: str) -> None:
+        self.messages: list[tuple[str, bytes]] = []
+        self.subscribed = threading.Event()
+        self.arrived = threading.Event()
+        self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=f"quadftc-test-{uuid.uuid4().hex[:8]}")
+        self.client.on_connect = lambda c, *_: c.subscribe(topic, qos=1)
+        self.client.on_subscribe = lambda *_: self.subscribed.set()
+        self.client.on_message = self._on_message
+        self.port = port
+
+    def _on_message(self, _c: mqtt.Client, _u: object, msg: mqtt.MQTTMessage) -> None:
+        self.messages.append((msg.topic, msg.payload))
+        self.arrived.set()
+
+    def connect(self, timeout_s: float) -> None:
+        """Connect, retrying while the broker container starts, within ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        for _ in range(int(timeout_s / 0.2) + 1):
+            try:
+                self.client.connect("127.0.0.1", self.port, keepalive=10)
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+        self.client.loop_start()
+        assert self.subscribed.wait(timeout_s), f"no SUBACK from the broker on 127.0.0.1:{self.port}"
+
+    def json_payloads(self, topic: str) -> list[object]:
+        out = []
+        for t, payload in list(self.messages):
+            if t == topic:
+                try:
+                    out.append(json.loads(payload))
+                except ValueError:
+                    out.append(None)
+        return out
+
+    def wait_for(self, topic: str, predicate: Callable[[object], bool], timeout_s: float) -> object | None:
+        """The first JSON payload on ``topic`` that satisfies ``predicate``, waiting at most ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        for _ in range(int(timeout_s / 0.1) + 1):
+            for p in self.json_payloads(topic):
+                if predicate(p):
+                    return p
+            if time.monotonic() > deadline:
+                break
+            self.arrived.wait(0.1)
+            self.arrived.clear()
+        return None
+
+    def close(self) -> None:
+        self.client.loop_stop()
+        self.client.disconnect()

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import math
-import threading
 import time
 
 import paho.mqtt.client as mqtt
@@ -18,6 +17,7 @@ from docker_harness import (
     ENGINE_SCRIPT,
     MOSQUITTO_CONF,
     PROJECT_IMAGE,
+    MqttRecorder,
     Resources,
     docker,
     free_loopback_port,
@@ -90,42 +90,6 @@ def test_project_image_runs_all_four_packages_as_non_root(docker_images: None,
     assert "usage: quadftc" in help_run.stdout
 
 
-class _Subscriber:
-    """A paho client on the host that records what arrives on one topic filter."""
-
-    def __init__(self, port: int, topic: str) -> None:
-        self.messages: list[tuple[str, bytes]] = []
-        self.subscribed = threading.Event()
-        self.arrived = threading.Event()
-        self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=f"smoke-{port}")
-        self.client.on_connect = lambda c, *_: c.subscribe(topic, qos=1)
-        self.client.on_subscribe = lambda *_: self.subscribed.set()
-        self.client.on_message = self._on_message
-        self.port = port
-
-    def _on_message(self, _c: mqtt.Client, _u: object, msg: mqtt.MQTTMessage) -> None:
-        self.messages.append((msg.topic, msg.payload))
-        self.arrived.set()
-
-    def connect(self, timeout_s: float) -> None:
-        """Connect, retrying while the broker container starts, within ``timeout_s``."""
-        deadline = time.monotonic() + timeout_s
-        for _ in range(int(timeout_s / 0.2) + 1):
-            try:
-                self.client.connect("127.0.0.1", self.port, keepalive=10)
-                break
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.2)
-        self.client.loop_start()
-        assert self.subscribed.wait(timeout_s), f"no SUBACK from the broker on 127.0.0.1:{self.port}"
-
-    def close(self) -> None:
-        self.client.loop_stop()
-        self.client.disconnect()
-
-
 def _start_broker(res: Resources, network: str, *, with_config: bool, port: int | None = None) -> str:
     name = res.name("broker")
     args = ["run", "-d", "--name", name, "--network", network, "--label", res.label]
@@ -145,7 +109,7 @@ def test_broker_carries_mqtt_between_containers_and_the_host(docker_images: None
     port = free_loopback_port()
     broker = _start_broker(res, network, with_config=True, port=port)
 
-    sub = _Subscriber(port, "quadftc/smoke/#")
+    sub = MqttRecorder(port, "quadftc/smoke/#")
     try:
         sub.connect(timeout_s=20)
         # The project's own MQTT client (aiomqtt, in the project image) publishes to the broker by its name on
