@@ -240,3 +240,18 @@ def test_real_time_plant_is_flown_too(procs):
     stats = json.loads(f.stats_path.read_text())
     assert stats["loop"]["controller_updates"] >= 0.95 * len(rec)
     assert not any(s.startswith(("crash", "failsafe")) for s in f.gcs.statustexts)
+
+
+def test_companion_can_be_the_one_that_calls(procs):
+    """--connect udpout: the plant listens (udpin) and learns the companion's address from its heartbeat."""
+    port = free_udp_port()
+    items = items_from_points([(0, 0, 0, 0), (2, 0, 0, 1.0), (4, 0, 0, 1.0)], Home())
+    f = start_flight(procs, items, plant_args=("--companion", f"udpin:127.0.0.1:{port}"),
+                     companion_args=("--connect", f"udpout:127.0.0.1:{port}"))
+    try:
+        f.start_mission()
+        f.fly_until(4.0)
+        f.finish()
+    finally:
+        f.gcs.close()
+    assert_matches_in_process(f.plant_record, f.companion_record, items=items)
