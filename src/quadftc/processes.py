@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import json
 import os
 import signal
 import subprocess
@@ -102,7 +103,14 @@ class Children:
                                      preexec_fn=_die_with_parent if sys.platform == "linux" else None)
         child = Child(name, argv, popen, log_path)
         self.children.append(child)
+        self._write_manifest()
         return child
+
+    def _write_manifest(self) -> None:
+        """logs/processes.json: each child's pid and command line (to reproduce a flight by hand, and for tests
+        that check nothing is left running)."""
+        entries = [{"name": c.name, "pid": c.pid, "argv": c.argv} for c in self.children]
+        (self.log_dir / "processes.json").write_text(json.dumps(entries, indent=2) + "\n")
 
     @property
     def pids(self) -> list[int]:

@@ -1,0 +1,140 @@
+"""Harness for the ground tests: ``quadftc`` as a real process, the pids of everything it started (from the flight
+directory's logs/processes.json), and exact comparisons of a stack flight with ``quadftc simulate``."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from quadftc.cli import build_parser
+from quadftc.flight_data import COLUMNS, FlightData
+from quadftc.processes import pid_running
+from quadftc.scenario import Scenario, scenario_from_args
+from quadftc.simulate import simulate
+
+REPO = Path(__file__).resolve().parents[2]
+SRC = REPO / "src"
+RUN_TIMEOUT_S = 180.0
+VERDICT_KEYS = ("completed", "crash", "yaw_control_lost", "rms_position_error_m", "max_position_error_m",
+                "max_tilt_deg", "final_position_error_m", "motor_saturation_fraction",
+                "actuator_saturation_fraction", "flown_s")
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def env() -> dict[str, str]:
+    e = dict(os.environ)
+    e["PYTHONPATH"] = str(SRC) + (os.pathsep + e["PYTHONPATH"] if e.get("PYTHONPATH") else "")
+    e["MAVLINK20"] = "1"
+    return e
+
+
+@dataclass
+class Run:
+    code: int
+    stdout: str
+    stderr: str
+    wall_s: float
+
+
+def children_of(out: Path) -> list[dict]:
+    """Every process a flight started, by logs/processes.json of each flight directory under ``out``."""
+    found = []
+    for manifest in sorted(out.rglob("logs/processes.json")):
+        found += json.loads(manifest.read_text())
+    return found
+
+
+@dataclass
+class Tracker:
+    """Owns every process a test starts (quadftc and, through the flight directories, its children); ``close``
+    kills whatever is still running, so nothing outlives a test, passed or failed."""
+
+    procs: list[subprocess.Popen[str]] = field(default_factory=list)
+    dirs: list[Path] = field(default_factory=list)
+
+    def popen(self, args: list[str], out: Path | None = None, **kw) -> subprocess.Popen[str]:
+        if out is not None:
+            self.dirs.append(out)
+        p = subprocess.Popen(args, env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             cwd=kw.pop("cwd", REPO), **kw)
+        self.procs.append(p)
+        return p
+
+    def quadftc(self, args: list[str], out: Path | None = None, timeout: float = RUN_TIMEOUT_S) -> Run:
+        t0 = time.monotonic()
+        p = self.popen([sys.executable, "-m", "quadftc", *args], out)
+        try:
+            stdout, stderr = p.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            stdout, stderr = p.communicate(timeout=10)
+            raise AssertionError(f"quadftc {' '.join(args)} did not end within {timeout} s:\n"
+                                 f"{stderr[-3000:]}") from None
+        return Run(p.returncode, stdout, stderr, time.monotonic() - t0)
+
+    def close(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait(10)
+        for d in self.dirs:
+            for c in children_of(d) if d.exists() else []:
+                if pid_running(c["pid"]):
+                    os.kill(c["pid"], signal.SIGKILL)
+
+
+def assert_children_gone(out: Path, timeout_s: float = 5.0) -> list[dict]:
+    kids = children_of(out)
+    assert kids, f"no logs/processes.json under {out}: the flight started no process"
+    deadline = time.monotonic() + timeout_s
+    while any(pid_running(c["pid"]) for c in kids) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    alive = [f"{c['name']} (pid {c['pid']})" for c in kids if pid_running(c["pid"])]
+    assert not alive, f"left running: {', '.join(alive)}"
+    return kids
+
+
+def scenario_of(argv: list[str]) -> Scenario:
+    """The scenario ``quadftc fly ARGV`` flies, parsed by the real parser."""
+    args = build_parser().parse_args(["simulate", *argv])
+    return scenario_from_args(args)
+
+
+def compare_with_simulate(flight_dir: Path, argv: list[str]) -> None:
+    """summary.json's verdict fields and flight.csv against ``simulate`` of the same flags, exactly."""
+    ref = simulate(scenario_of(argv))
+    summary = json.loads((flight_dir / "summary.json").read_text())
+    data = FlightData.load_csv(flight_dir / "flight.csv")
+    a, b = ref.data.table(), data.table()
+    problems = []
+    diff = {k: (ref.summary[k], summary.get(k)) for k in VERDICT_KEYS if ref.summary[k] != summary.get(k)}
+    if diff:
+        problems.append("verdict fields differ (simulate, stack): " + "; ".join(f"{k}: {v[0]!r} vs {v[1]!r}"
+                                                                               for k, v in diff.items()))
+    n = min(len(a), len(b))
+    same = (a[:n] == b[:n]) | (np.isnan(a[:n]) & np.isnan(b[:n]))
+    if len(a) != len(b):
+        problems.append(f"flight.csv has {len(b)} rows, simulate's {len(a)}")
+    if not same.all():
+        k = int(np.argmin(same.all(axis=1)))
+        cols = [COLUMNS[j] for j in np.flatnonzero(~same[k])]
+        problems.append(f"flight.csv differs from simulate's from row {k} (t = {a[k, 0]:g} s) in {', '.join(cols[:6])}"
+                        f"; max |dx| over the flight {np.nanmax(np.abs(a[:n, 1:13] - b[:n, 1:13])):.3g}")
+    for k in ("controller", "fault", "duration_s", "settings"):
+        if ref.summary[k] != summary.get(k):
+            problems.append(f"summary[{k!r}] differs from simulate's")
+    assert not problems, "the stack flight is not simulate's:\n- " + "\n- ".join(problems)

@@ -1,0 +1,216 @@
+"""``quadftc fly`` and ``quadftc compare`` through the real processes, checked against ``quadftc simulate``."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from ground_stack import (
+    assert_children_gone,
+    children_of,
+    compare_with_simulate,
+    free_udp_port,
+)
+
+from quadftc.flight_data import FlightData
+from quadftc.processes import pid_running
+from quadrotor.airframe import load_airframe
+
+pytestmark = pytest.mark.processes
+
+FAULT = ["--duration", "15", "--reference", "step", "--gamma", "0.3", "--fault-time", "10"]
+
+
+def test_fly_the_square_equals_simulate(tracker, tmp_path):
+    argv = ["--duration", "15"]
+    out = tmp_path / "fly"
+    r = tracker.quadftc(["fly", *argv, "--out", str(out), "--no-plots"], out)
+    assert r.code == 0, r.stderr
+    assert r.stdout.startswith("CISMC: COMPLETED the mission (no fault)")
+    # progress went to stderr, a line per 5 s of mission time when stderr is not a terminal
+    assert "mission started (lockstep)" in r.stderr
+    assert [ln for ln in r.stderr.splitlines() if "pos err" in ln][-1].startswith("fly: t= 15.")
+    for name in ("plant.tlog", "plant.csv", "companion.csv", "flight.csv", "summary.json"):
+        assert (out / name).stat().st_size > 0, name
+    kids = assert_children_gone(out)
+    assert [k["name"] for k in kids] == ["plant", "companion"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["path"] == "stack" and summary["clock"] == "lockstep"
+    assert summary["process_exit_codes"] == {"companion": 0, "plant": 0}  # both stopped by SIGTERM, cleanly
+    assert summary["final_row"].startswith("plant record row 3750")
+    _check_tlog(out / "plant.tlog")
+    compare_with_simulate(out, argv)
+
+
+def _check_tlog(path: Path) -> None:
+    os.environ["MAVLINK20"] = "1"
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(path), dialect="common")
+    seen: dict[str, int] = {}
+    for _ in range(200_000):
+        m = log.recv_match()
+        if m is None:
+            break
+        seen[m.get_type()] = seen.get(m.get_type(), 0) + 1
+    log.close()
+    # the whole exchange: our upload, arm and start, the lockstep pair, the disarm
+    for t in ("HEARTBEAT", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK", "COMMAND_LONG", "COMMAND_ACK",
+              "HIL_ACTUATOR_CONTROLS", "HIL_STATE_QUATERNION"):
+        assert seen.get(t, 0) > 0, f"{t} not in the tlog ({sorted(seen)})"
+    assert seen["HIL_ACTUATOR_CONTROLS"] >= 3750
+
+
+def test_an_experiment_crash_ends_the_flight_as_simulate_judges_it(tracker, tmp_path):
+    """PID loses the step reference after motor 1's fault; the 2.6 m position-error limit is the experiment's
+    (the plant does not know it): the ground sees it in the telemetry, the record gives the exact row."""
+    argv = [*FAULT, "--controller", "pid", "--max-position-error", "2.6"]
+    out = tmp_path / "crash"
+    r = tracker.quadftc(["fly", *argv, "--out", str(out), "--no-plots", "--no-progress"], out)
+    assert r.code == 1, r.stderr
+    assert r.stdout.startswith("PID: CRASHED at t=11.260 s (position error beyond limit")
+    assert_children_gone(out)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["crash"] == {"time_s": 11.26, "reason": "position error beyond limit"}
+    assert "position error" in s["telemetry_crash_check"]
+    compare_with_simulate(out, argv)
+
+
+def test_compare_flies_both_controllers_with_the_fault_acting(tracker, tmp_path):
+    out = tmp_path / "cmp"
+    r = tracker.quadftc(["compare", *FAULT, "--out", str(out), "--no-progress"], out)
+    assert r.code == 0, r.stderr
+    assert_children_gone(out)
+    assert len(children_of(out)) == 4  # a plant and a companion per controller
+    rep = json.loads((out / "compare.json").read_text())
+    rows = {row["controller"]: row for row in rep["rows"]}
+    assert set(rows) == {"cismc", "pid"}
+    assert rows["cismc"]["verdict"] == "completed" and rows["cismc"]["exit_code"] == 0
+    assert rows["pid"]["exit_code"] == 1  # the PID quadrotor hits the ground at 11.732 s
+    md = (out / "compare.md").read_text()
+    assert "| CISMC | completed |" in md and "| PID |" in md
+    assert (out / "compare.png").stat().st_size > 10_000
+    # the fault acted: from t = 10 s motor 1's cap is (1 - 0.3) w2max, before it the full w2max
+    w2max = load_airframe("paper").w2_max
+    d = FlightData.load_csv(out / "cismc" / "flight.csv")
+    flown = np.isfinite(d.w2_cap[:, 0])
+    before, after = flown & (d.t < 10.0), flown & (d.t >= 10.0)
+    assert np.all(d.w2_cap[before, 0] == w2max) and np.all(d.w2_cap[after, 0] == (1 - 0.3) * w2max)
+    assert np.all(d.w2_cap[flown, 1:] == w2max)
+    assert np.any(d.w2[after, 0] == (1 - 0.3) * w2max)  # and motor 1 ran into it
+    compare_with_simulate(out / "cismc", [*FAULT, "--controller", "cismc"])
+    assert rows["cismc"]["equals_simulate"] == "yes (bit for bit)"
+    # PID crashes by ground impact inside a period: judging it needs the plant's end-of-flight row
+    compare_with_simulate(out / "pid", [*FAULT, "--controller", "pid"])
+    assert rows["pid"]["verdict"] == "CRASHED" and rows["pid"]["crash_reason"] == "ground impact"
+
+
+def test_a_vehicle_that_never_answers_is_exit_2_within_the_timeout(tracker, tmp_path):
+    port = free_udp_port()  # nothing listens or sends there
+    for url in (f"udpout:127.0.0.1:{port}", f"udpin:127.0.0.1:{port}"):
+        r = tracker.quadftc(["fly", "--connect", url, "--heartbeat-timeout", "2", "--out", str(tmp_path / "x")],
+                            timeout=60)
+        assert r.code == 2
+        assert f"could not fly: no vehicle answered on {url} within 2 s" in r.stderr
+        assert r.wall_s < 20
+
+
+BAD_PLANS = {
+    "nan-latitude": ("items", 1, "params", 4, float("nan")),
+    "latitude-out-of-range": ("items", 2, "params", 4, 91.0),
+    "unknown-frame": ("items", 0, "frame", None, 99),
+}
+
+
+def _bad_plan(tmp_path: Path, case: str) -> Path:
+    src = json.loads((Path(__file__).resolve().parents[2] / "missions" / "square.plan").read_text())
+    path = tmp_path / f"{case}.plan"
+    if case == "empty":
+        src["mission"]["items"] = []
+    else:
+        _, i, key, j, value = BAD_PLANS[case]
+        if j is None:
+            src["mission"]["items"][i][key] = value
+        else:
+            src["mission"]["items"][i][key][j] = value
+    path.write_text(json.dumps(src))
+    return path
+
+
+@pytest.mark.parametrize("case", [*BAD_PLANS, "empty"])
+def test_a_bad_mission_file_is_refused_before_anything_is_sent(tracker, tmp_path, case):
+    bad = _bad_plan(tmp_path, case)
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.bind(("127.0.0.1", 0))
+    try:
+        port = listener.getsockname()[1]
+        out = tmp_path / "out"
+        r = tracker.quadftc(["fly", "--mission", str(bad), "--connect", f"udpout:127.0.0.1:{port}", "--out",
+                             str(out)], timeout=60)
+        assert r.code == 2
+        line = r.stderr.strip().splitlines()[-1]
+        assert line.startswith(f"quadftc fly: {bad}"), line
+        listener.setblocking(False)
+        with pytest.raises(BlockingIOError):
+            listener.recvfrom(65535)  # not one datagram
+    finally:
+        listener.close()
+    # without --connect: no process is started either
+    r = tracker.quadftc(["fly", "--mission", str(bad), "--out", str(out)], timeout=60)
+    assert r.code == 2 and str(bad) in r.stderr
+    assert not out.exists()
+
+
+def _wait_for(pred, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not pred():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.05)
+
+
+def _start_long_flight(tracker, out: Path) -> subprocess.Popen[str]:
+    p = tracker.popen([sys.executable, "-m", "quadftc", "fly", "--duration", "600", "--wall-timeout", "600",
+                       "--out", str(out), "--no-plots", "--no-progress"], out)
+    _wait_for(lambda: ((out / "plant.csv").exists() and (out / "plant.csv").stat().st_size > 0) or
+              p.poll() is not None, 60, "the mission to start")
+    assert p.poll() is None, p.communicate()[1]
+    return p
+
+
+def test_sigterm_mid_flight_stops_both_processes(tracker, tmp_path):
+    out = tmp_path / "term"
+    p = _start_long_flight(tracker, out)
+    kids = children_of(out)
+    assert all(pid_running(k["pid"]) for k in kids)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=30)
+    assert p.returncode == 143, err
+    assert "terminated (SIGTERM); the plant and companion were stopped" in err
+    assert_children_gone(out, timeout_s=0.5)  # reaped before quadftc exited
+
+
+def test_ctrl_c_mid_flight_stops_both_processes(tracker, tmp_path):
+    out = tmp_path / "int"
+    p = _start_long_flight(tracker, out)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=30)
+    assert p.returncode == 130, err
+    assert_children_gone(out, timeout_s=0.5)
+
+
+def test_children_die_with_a_killed_quadftc(tracker, tmp_path):
+    """SIGKILL gives quadftc no chance to clean up: the children's parent-death signal stops them."""
+    out = tmp_path / "kill"
+    p = _start_long_flight(tracker, out)
+    p.kill()
+    p.wait(10)
+    assert_children_gone(out, timeout_s=10.0)
