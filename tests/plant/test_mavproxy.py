@@ -1,0 +1,112 @@
+"""Interoperability with MAVProxy itself, headless, commands fed on stdin: it sees a quadrotor, loads and lists
+the square, and sets the fault parameter at run time."""
+
+from __future__ import annotations
+
+import queue
+import re
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import REPO, Peer, free_udp_port, mavlink, plant_env
+
+pytestmark = pytest.mark.processes
+M = mavlink
+SQUARE = REPO / "missions" / "square.waypoints"
+
+
+class MavProxy:
+    def __init__(self, master_port: int, basedir: Path) -> None:
+        exe = Path(sys.executable).with_name("mavproxy.py")
+        self.proc = subprocess.Popen(
+            [sys.executable, str(exe), f"--master=udpin:127.0.0.1:{master_port}", f"--state-basedir={basedir}",
+             "--default-modules=wp,param,cmdlong,mode,arm"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=plant_env(),
+            cwd=basedir)
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.out: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.put(line.rstrip("\n"))
+
+    def cmd(self, text: str) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(text + "\n")
+        self.proc.stdin.flush()
+
+    def wait_for(self, pattern: str, timeout: float = 15.0, anywhere: bool = False) -> re.Match[str]:
+        """The next output line matching ``pattern`` (or, with ``anywhere``, any line printed so far)."""
+        end = time.monotonic() + timeout
+        rx = re.compile(pattern)
+        if anywhere:
+            for line in self.out:
+                if m := rx.search(line):
+                    return m
+        while (left := end - time.monotonic()) > 0:
+            try:
+                line = self.lines.get(timeout=left)
+            except queue.Empty:
+                break
+            self.out.append(line)
+            m = rx.search(line)
+            if m:
+                return m
+        raise AssertionError(f"MAVProxy did not print {pattern!r} within {timeout} s; output:\n" + "\n".join(self.out))
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                self.cmd("exit")
+                self.proc.wait(10)
+            except (OSError, subprocess.TimeoutExpired):
+                self.proc.kill()
+                self.proc.wait(5)
+
+
+def _waypoints(path: Path) -> list[list[str]]:
+    return [line.split("\t") for line in path.read_text().splitlines()[1:] if line.strip()]
+
+
+def test_mavproxy_loads_lists_and_sets_fault(start_plant, tmp_path):
+    assert SQUARE.exists(), "missions/square.waypoints is part of the repository"
+    mp_port, listen = free_udp_port(), free_udp_port()
+    p = start_plant("--fault-motor", "1", "--gamma", "0.15", "--gcs", f"udpout:127.0.0.1:{mp_port}",
+                    "--gcs-listen", f"udpin:127.0.0.1:{listen}", wait=False)
+    watcher = Peer(sysid=252)
+    p.peers.append(watcher)
+    mp = MavProxy(mp_port, tmp_path)
+    try:
+        mp.wait_for(r"Detected vehicle 1:1", 30.0)
+        watcher.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3),
+                     ("127.0.0.1", listen))
+        assert watcher.expect("HEARTBEAT", 5.0).type == M.MAV_TYPE_QUADROTOR
+        mp.cmd(f"wp load {SQUARE}")
+        mp.wait_for(r"Got MISSION_ACK: TYPE_MISSION: ACCEPTED")
+        mp.cmd("wp list")
+        rows = [mp.wait_for(r"^(\d+) (\d+) ([-\d.]+) ([-\d.]+) ([-\d.]+) p1=([-\d.]+)") for _ in range(5)]
+        mp.wait_for(r"Saved 5 waypoints")
+        for got, want in zip(rows, _waypoints(SQUARE), strict=True):
+            cmd, frame, lat, lon, alt, hold = got.groups()
+            assert (int(cmd), int(frame)) == (int(want[3]), int(want[2]))
+            assert float(lat) == pytest.approx(float(want[8]), abs=1e-7)
+            assert float(lon) == pytest.approx(float(want[9]), abs=1e-7)
+            assert float(alt) == pytest.approx(float(want[10]))
+            assert float(hold) == pytest.approx(float(want[4]))
+        mp.wait_for(r"Received 6 parameters", 30.0, anywhere=True)  # MAVProxy's own parameter download
+        mp.cmd("param set SIM_FAULT_GAMMA 0.3")
+        pv = watcher.expect("PARAM_VALUE", 10.0, cond=lambda m: m.param_id == "SIM_FAULT_GAMMA")
+        assert pv.param_value == pytest.approx(0.3, abs=1e-7)
+        mp.cmd("param show SIM_FAULT_GAMMA")
+        assert float(mp.wait_for(r"SIM_FAULT_GAMMA\s+([-\d.]+)").group(1)) == pytest.approx(0.3, abs=1e-7)
+    finally:
+        mp.close()
+    assert p.stop() == 0
+    assert "mission: 5 items accepted" in p.log()
