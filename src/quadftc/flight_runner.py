@@ -316,9 +316,9 @@ class FlightRunner:
                 self.disarm_result = result_text(gcs.disarm(force=True))
             elif action == "land":
                 self.disarm_result = result_text(gcs.command(21))  # MAV_CMD_NAV_LAND
-            if self.children is not None:
-                # the companion flushes its record when the disarmed heartbeat comes; SIGTERM flushes it too
-                gcs.pump(0.2)
+            # the companion flushes its record when it sees the disarmed heartbeat (ours also get SIGTERM next,
+            # which flushes too); a companion we did not start gets a moment for it
+            gcs.pump(0.2 if self.children is not None else 1.0)
 
     # ------------------------------------------------------------------------------------------------ verdict
     def _records(self) -> tuple[Path | None, Path | None]:
