@@ -62,8 +62,9 @@ FAULT_PARAMS = ("SIM_FAULT_KIND", "SIM_FAULT_GAMMA", "SIM_FAULT_T", "SIM_FAULT_M
 PARAM_TIMEOUT_S = 0.5
 PARAM_RETRIES = 3
 DOWNLOAD_RETRY_S = 1.0
-FORCE_DISARM = 21196.0
-STATUSTEXT_LEN = 50  # PX4/ArduPilot magic number for MAV_CMD_COMPONENT_ARM_DISARM param2
+FORCE_DISARM = 21196.0  # PX4/ArduPilot magic number for MAV_CMD_COMPONENT_ARM_DISARM param2
+STATUSTEXT_LEN = 50
+ESC_LAWS = ("aftc",)  # laws whose fault detection reads ESC_TELEMETRY_1_TO_4
 
 
 class CompanionConfigError(ValueError):
@@ -272,6 +273,9 @@ class Companion:
             self.mission_current = (int(msg.seq), int(msg.total))
             if self.items is not None and msg.total != len(self.items):
                 self._want_download("MISSION_CURRENT.total changed")
+        elif kind == "ESC_TELEMETRY_1_TO_4":
+            # given to the next controller update (the plant sends it after a period's physics, before its state)
+            self.responder.esc_pending = np.array(msg.rpm[:4], dtype=float)
         elif kind == "MISSION_ITEM_REACHED":
             self.event("mission_item_reached", seq=int(msg.seq))
         elif kind == "MISSION_ACK":
@@ -331,6 +335,7 @@ class Companion:
             self.event("connected", system=self.cfg.target_system, autopilot=int(msg.autopilot),
                        vehicle_type=int(msg.type))
             self._want_download("vehicle connected")
+            self._request_esc_stream()
         self.last_heartbeat = now
         armed = bool(msg.base_mode & ARMED)
         if armed and not self.armed:
@@ -508,8 +513,16 @@ class Companion:
             self.responder.request_switch(new)
         else:
             self.responder.controller = new
+        self._request_esc_stream()
         self.event("controller_switched", law=law, pid_preset=config.pid_preset, previous=old.law,
                    in_flight=self.flying, bumpless=self.flying, id=ident)
+
+    def _request_esc_stream(self) -> None:
+        """A law that reads the ESCs asks the vehicle for ESC_TELEMETRY_1_TO_4 at its sampling period."""
+        period_us = int(getattr(self.controller, "esc_period_us", 0) or 0)
+        if period_us > 0 and self.controller.config.law in ESC_LAWS:
+            self._send_command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                    float(mavlink.MAVLINK_MSG_ID_ESC_TELEMETRY_1_TO_4), float(period_us))
 
     def _send_command_long(self, command: int, *params: float) -> None:
         p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]

@@ -36,6 +36,7 @@ class LockstepResponder:
         self._pending: Controller | None = None
         self.switch_log: list[dict[str, object]] = []
         self.stale = 0
+        self.esc_pending: np.ndarray | None = None  # rpm of an ESC_TELEMETRY_1_TO_4 not yet given to the controller
 
     @property
     def last_t_us(self) -> int | None:
@@ -75,7 +76,11 @@ class LockstepResponder:
                 bumpless_switch(ctl, new, state.t, state.xm)
             self.switch_log.append({"t_us": state.t_us, "from": ctl.config.law, "to": new.config.law})
             self.controller = ctl = new
-        out = ctl.update(state.t, state.xm)
+        esc, self.esc_pending = self.esc_pending, None
+        if esc is not None and getattr(ctl, "esc_period_us", 0) > 0:  # only laws that read the ESCs take it
+            out = ctl.update(state.t, state.xm, esc)
+        else:
+            out = ctl.update(state.t, state.xm)
         w2_max = ctl.airframe.w2_max
         controls = (out[O_W2] / w2_max, out[O_W2 + 1] / w2_max, out[O_W2 + 2] / w2_max, out[O_W2 + 3] / w2_max,
                     *ZERO_CONTROLS[4:])

@@ -1,4 +1,9 @@
-"""The one place the companion imports pymavlink: MAVLink 2, dialect ``common``, and the PX4 mode numbers."""
+"""The one place the companion imports pymavlink: MAVLink 2, its dialect, and the PX4 mode numbers.
+
+The dialect is ``ardupilotmega`` (a superset of ``common``) for one message only: ``ESC_TELEMETRY_1_TO_4``, the
+motors' rpm, which fault detection (law ``aftc``) reads; pymavlink 2.4.50's ``common`` has no ``ESC_STATUS``.
+Every other message the companion sends or reads is in ``common``.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +11,7 @@ import os
 
 os.environ["MAVLINK20"] = "1"
 
-from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 # PX4 custom_mode of a HEARTBEAT: main mode in bits 16-23, sub mode in bits 24-31 (px4_custom_mode.h).
 PX4_MAIN_MODE_AUTO = 4
