@@ -13,6 +13,7 @@ from companion.controller import O_PHID, O_REF, O_UCMD, O_USAT, O_W2, Controller
 from quadftc.flight_data import FlightData
 from quadftc.scenario import Scenario
 from quadftc.verdict import A_CRASH, new_accumulator, verdict_end, verdict_fields, verdict_row
+from quadrotor.esc import esc_sample_into
 from quadrotor.wire import measure, measure_standard_into
 from sitl_plant.physics import Vehicle
 
@@ -72,6 +73,8 @@ def simulate(scenario: Scenario, record: bool = True) -> FlightResult:
     scratch = np.empty(12)
     standard = scenario.state_source == "standard"
     period_us = scenario.timing.period_us
+    esc_period_us = ctrl.esc_period_us
+    esc = np.zeros(5)
     wall0 = time.perf_counter()
     k = 0
     while k < n:
@@ -80,7 +83,12 @@ def simulate(scenario: Scenario, record: bool = True) -> FlightResult:
             measure_standard_into(vehicle.x, scratch, xm)
         else:
             xm = measure(vehicle.x, scenario.state_source, scenario.home)
-        out = ctrl.update(t, xm)
+        esc_rpm = None
+        if esc_period_us > 0 and (k * period_us) % esc_period_us == 0:
+            # The plant's ESC_TELEMETRY_1_TO_4, due at multiples of its interval: the applied speeds as rpm.
+            esc_sample_into(vehicle.w2_applied, 1.0, esc)
+            esc_rpm = esc[0:4]
+        out = ctrl.update(t, xm, esc_rpm)
         data.t[k] = t
         data.x[k] = vehicle.x
         w2_cmd = out[O_W2:O_W2 + 4].copy()
@@ -102,7 +110,11 @@ def simulate(scenario: Scenario, record: bool = True) -> FlightResult:
     verdict_end(acc, t_end, vehicle.x, crit)
     wall = time.perf_counter() - wall0
     data = data.truncated(k + 1)
+    extra: dict[str, Any] = {}
+    if ctrl.aftc_report is not None:
+        extra["aftc"] = ctrl.aftc_report
     summary = build_summary(scenario, acc, {
+        **extra,
         "clip_counts": ctrl.clip_counts,
         "wall_time_s": wall,
         "real_time_factor": t_end / wall if wall > 0 else None,

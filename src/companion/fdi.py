@@ -1,0 +1,209 @@
+"""Fault detection and isolation in the companion, from what it can observe (never from the injected fault).
+
+Two detectors run side by side; ``fdi.source`` in aftc.yaml picks the one the reconfiguration acts on:
+- ``esc``: the applied speeds the ESCs report (``ESC_TELEMETRY_1_TO_4`` rpm, decoded by :mod:`quadrotor.esc`).
+  A motor whose applied w^2 stays below the w^2 the companion commanded (the sample answers the last command) by
+  more than a threshold for a debounce time is faulty; its cap is the applied value while it is saturated, and is
+  lowered again whenever the motor is later seen saturated below the estimate.
+- ``residual``: the torques and thrust that explain the observed accelerations (finite differences of the
+  measured Euler rates and vertical speed, less the model's known drift, Eq. 3) against those the last command
+  should give (Eq. 2). Mapped back through M^-1 (Eq. 2 is square and invertible) the residual is a per-motor w^2
+  deviation; a single limited motor shows as a deficit on its own column. Low-pass filtered, thresholded and
+  debounced; the cap is the mean applied w^2 (command + raw deviation) while the deficit lasts.
+Both are armed once the vehicle is airborne (the ground holds it before take-off, which no model predicts).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.aftc import (
+    AP_ARM_Z,
+    AP_B,
+    AP_D,
+    AP_ESC_DEB,
+    AP_ESC_PERIOD,
+    AP_ESC_THR,
+    AP_HOVER_W2,
+    AP_IX,
+    AP_IY,
+    AP_IZ,
+    AP_LB,
+    AP_RES_DEB,
+    AP_RES_TAU,
+    AP_RES_THR,
+    AP_SOURCE,
+    AP_YAW_MARGIN,
+    S_ARMED,
+    S_CAP,
+    S_DET_T,
+    S_ESC_CAP,
+    S_ESC_DET_T,
+    S_ESC_MOTOR,
+    S_ESC_RUN,
+    S_MODE,
+    S_MODE_T,
+    S_MOTOR,
+    S_RES_APPL,
+    S_RES_CAP,
+    S_RES_DET_T,
+    S_RES_FILT,
+    S_RES_FPREV,
+    S_RES_MOTOR,
+    S_RES_PREV,
+    S_RES_RUN,
+    S_RES_VALID,
+)
+from quadrotor.esc import w2_from_rpm
+from quadrotor.jit import kernel
+from quadrotor.model import (
+    P_DRAG_ABS,
+    P_G,
+    P_H1,
+    P_H3,
+    P_H4,
+    P_H6,
+    P_H7,
+    P_H8,
+    P_H11,
+    P_JR_IX,
+    P_JR_IY,
+    P_M,
+    rotational_drag,
+)
+
+
+@kernel
+def fdi_esc(ast: np.ndarray, esc: np.ndarray, w2_prev: np.ndarray, aft: np.ndarray, t: float) -> None:
+    """One ESC sample ``esc`` = [rpm1..4, fresh] against the command ``w2_prev`` it answers."""
+    if esc[4] == 0.0 or ast[S_ARMED] == 0.0:
+        return
+    period = aft[AP_ESC_PERIOD] * 1e-6
+    best = -1
+    best_def = 0.0
+    for i in range(4):
+        applied = w2_from_rpm(esc[i])
+        deficit = w2_prev[i] - applied
+        if deficit > aft[AP_ESC_THR]:
+            ast[S_ESC_RUN + i] += period
+            if ast[S_ESC_RUN + i] >= aft[AP_ESC_DEB] + period - 1e-9 and deficit > best_def:
+                best = i
+                best_def = deficit
+        else:
+            ast[S_ESC_RUN + i] = 0.0
+    if best < 0:
+        return
+    applied = w2_from_rpm(esc[best])
+    if ast[S_ESC_MOTOR] == 0.0:
+        ast[S_ESC_MOTOR] = best + 1
+        ast[S_ESC_DET_T] = t
+        ast[S_ESC_CAP] = applied
+    elif ast[S_ESC_MOTOR] == best + 1 and applied < ast[S_ESC_CAP]:
+        ast[S_ESC_CAP] = applied
+
+
+@kernel
+def _drift(xm: np.ndarray, omega_r: float, p: np.ndarray, out: np.ndarray) -> None:
+    """The known part of Eq. (3)'s angular and vertical accelerations (no input), and cos(phi) cos(theta)."""
+    dphi, dtheta, dpsi = xm[1], xm[3], xm[5]
+    da = p[P_DRAG_ABS]
+    out[0] = p[P_H1] * dtheta * dpsi - p[P_JR_IX] * omega_r * dtheta + p[P_H3] * rotational_drag(dphi, da)
+    out[1] = p[P_H4] * dphi * dpsi + p[P_JR_IY] * omega_r * dphi + p[P_H6] * rotational_drag(dtheta, da)
+    out[2] = p[P_H7] * dphi * dtheta + p[P_H8] * rotational_drag(dpsi, da)
+    out[3] = p[P_H11] * xm[11] - p[P_G]
+    out[4] = math.cos(xm[0]) * math.cos(xm[2])
+
+
+@kernel
+def fdi_residual(ast: np.ndarray, xm: np.ndarray, w2_prev: np.ndarray, p: np.ndarray, aft: np.ndarray,
+                 dt: float, t: float) -> None:
+    """One control period of the acceleration-residual detector (``w2_prev``: the command of the last period)."""
+    omega_r = (math.sqrt(max(w2_prev[0], 0.0)) - math.sqrt(max(w2_prev[1], 0.0))
+               + math.sqrt(max(w2_prev[2], 0.0)) - math.sqrt(max(w2_prev[3], 0.0)))
+    f0 = ast[S_RES_FPREV + 0]
+    f1 = ast[S_RES_FPREV + 1]
+    f2 = ast[S_RES_FPREV + 2]
+    f3 = ast[S_RES_FPREV + 3]
+    c0 = ast[S_RES_FPREV + 4]
+    fnow = ast[S_RES_FPREV:S_RES_FPREV + 5]
+    _drift(xm, omega_r, p, fnow)
+    rates = (xm[1], xm[3], xm[5], xm[11])
+    valid = ast[S_RES_VALID] != 0.0 and ast[S_ARMED] != 0.0
+    if valid:
+        m = p[P_M]
+        b, lb, d = aft[AP_B], aft[AP_LB], aft[AP_D]
+        acc_phi = (rates[0] - ast[S_RES_PREV + 0]) / dt
+        acc_theta = (rates[1] - ast[S_RES_PREV + 1]) / dt
+        acc_psi = (rates[2] - ast[S_RES_PREV + 2]) / dt
+        acc_z = (rates[3] - ast[S_RES_PREV + 3]) / dt
+        cos_mean = 0.5 * (c0 + fnow[4])
+        if cos_mean < 0.1:
+            cos_mean = 0.1
+        # Observed input minus commanded input (Eq. 2 applied to the last command).
+        w1, w2, w3, w4 = w2_prev[0], w2_prev[1], w2_prev[2], w2_prev[3]
+        dF = m * (acc_z - 0.5 * (f3 + fnow[3])) / cos_mean - b * (w1 + w2 + w3 + w4)
+        dtp = aft[AP_IX] * (acc_phi - 0.5 * (f0 + fnow[0])) - lb * (w4 - w2)
+        dtt = aft[AP_IY] * (acc_theta - 0.5 * (f1 + fnow[1])) - lb * (w3 - w1)
+        dty = aft[AP_IZ] * (acc_psi - 0.5 * (f2 + fnow[2])) - d * (w1 - w2 + w3 - w4)
+        # M^-1 (quadrotor.mixer.inverse_mixer_matrix): per-motor w^2 deviation.
+        qb, hlb, qd = 1.0 / (4.0 * b), 1.0 / (2.0 * lb), 1.0 / (4.0 * d)
+        dev0 = qb * dF - hlb * dtt + qd * dty
+        dev1 = qb * dF - hlb * dtp - qd * dty
+        dev2 = qb * dF + hlb * dtt + qd * dty
+        dev3 = qb * dF + hlb * dtp - qd * dty
+        alpha = 1.0 - math.exp(-dt / aft[AP_RES_TAU])
+        best = -1
+        best_def = 0.0
+        for i in range(4):
+            dev = dev0 if i == 0 else (dev1 if i == 1 else (dev2 if i == 2 else dev3))
+            ast[S_RES_FILT + i] += alpha * (dev - ast[S_RES_FILT + i])
+            deficit = -ast[S_RES_FILT + i]
+            if deficit > aft[AP_RES_THR]:
+                # The cap is the mean applied w^2 (command + raw deviation) over the run of the deficit.
+                ast[S_RES_RUN + i] += dt
+                ast[S_RES_APPL + i] += w2_prev[i] + dev
+                if ast[S_RES_RUN + i] >= aft[AP_RES_DEB] - 1e-9 and deficit > best_def:
+                    best = i
+                    best_def = deficit
+            else:
+                ast[S_RES_RUN + i] = 0.0
+                ast[S_RES_APPL + i] = 0.0
+        if best >= 0:
+            cap = ast[S_RES_APPL + best] / max(round(ast[S_RES_RUN + best] / dt), 1.0)
+            if cap < 0.0:
+                cap = 0.0
+            if ast[S_RES_MOTOR] == 0.0:
+                ast[S_RES_MOTOR] = best + 1
+                ast[S_RES_DET_T] = t
+                ast[S_RES_CAP] = cap
+            elif ast[S_RES_MOTOR] == best + 1 and cap < ast[S_RES_CAP]:
+                ast[S_RES_CAP] = cap
+    for j in range(4):
+        ast[S_RES_PREV + j] = rates[j]
+    ast[S_RES_VALID] = 1.0
+
+
+@kernel
+def fdi_step(ast: np.ndarray, xm: np.ndarray, esc: np.ndarray, w2_prev: np.ndarray, p: np.ndarray,
+             aft: np.ndarray, dt: float, t: float) -> None:
+    """Run both detectors, then let the configured one set the fault estimate and the mode."""
+    if ast[S_ARMED] == 0.0 and xm[10] > aft[AP_ARM_Z]:
+        ast[S_ARMED] = 1.0
+    fdi_esc(ast, esc, w2_prev, aft, t)
+    fdi_residual(ast, xm, w2_prev, p, aft, dt, t)
+    if aft[AP_SOURCE] == 0.0:
+        motor, cap, det_t = ast[S_ESC_MOTOR], ast[S_ESC_CAP], ast[S_ESC_DET_T]
+    else:
+        motor, cap, det_t = ast[S_RES_MOTOR], ast[S_RES_CAP], ast[S_RES_DET_T]
+    if motor == 0.0:
+        return
+    if ast[S_MOTOR] == 0.0:
+        ast[S_DET_T] = det_t
+    ast[S_MOTOR] = motor
+    ast[S_CAP] = cap
+    mode = 2.0 if cap < (1.0 + aft[AP_YAW_MARGIN]) * aft[AP_HOVER_W2] else 1.0
+    if mode != ast[S_MODE]:
+        ast[S_MODE] = mode
+        ast[S_MODE_T] = t
