@@ -9,9 +9,8 @@ import sys
 import time
 
 import pytest
-from flight import hover_items, item_int, upload
-
-from conftest import REPO, Peer, free_udp_port, mavlink, plant_env
+from plant_flight import hover_items, item_int, upload
+from plant_harness import REPO, Peer, free_udp_port, mavlink, plant_env
 
 pytestmark = pytest.mark.processes
 M = mavlink
@@ -185,12 +184,19 @@ def test_sigint_and_sigterm_shut_down_cleanly(start_plant, tmp_path):
     (["--airframe", "nosuch"], "nosuch"),
     (["--sysid", "0"], "--sysid 0"),
 ])
-def test_cli_rejects_bad_values_in_one_line(args, needle):
-    r = subprocess.run([sys.executable, "-m", "sitl_plant", *args], capture_output=True, text=True, timeout=60,
-                       env=plant_env(), cwd=REPO)
+def test_cli_rejects_bad_values_in_one_line(args, needle, capsys):
+    from sitl_plant.cli import main
+
+    assert main(args) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], lines
+
+
+def test_cli_bad_value_exit_code_from_the_module():
+    r = subprocess.run([sys.executable, "-m", "sitl_plant", "--fault-motor", "1", "--gamma", "-0.1"],
+                       capture_output=True, text=True, timeout=60, env=plant_env(), cwd=REPO)
     assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and needle in lines[0], r.stderr
+    assert r.stderr.strip() == "sitl_plant: error: --gamma -0.1 is out of range; allowed [0, 1]"
 
 
 def test_cli_help():

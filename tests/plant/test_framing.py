@@ -7,8 +7,8 @@ import struct
 
 import numpy as np
 import pytest
+from plant_harness import mavlink
 
-from conftest import mavlink
 from quadrotor.geodetic import Home
 from quadrotor.wire import encode_hil, encode_standard
 from sitl_plant.framing import FramePacker, parse_hil_actuator_controls, split_frames

@@ -8,9 +8,9 @@ import struct
 import time
 
 import pytest
-from flight import arm_and_start, fly, hover_items, upload
+from plant_flight import arm_and_start, fly, hover_items, upload
+from plant_harness import Peer, free_udp_port, mavlink
 
-from conftest import Peer, free_udp_port, mavlink
 from sitl_plant.framing import crc
 
 pytestmark = pytest.mark.processes

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from flight import (
+from plant_flight import (
     ARMED,
     HOVER_FRACTION,
     altitude_control,
@@ -21,8 +21,8 @@ from flight import (
     next_state,
     upload,
 )
+from plant_harness import mavlink
 
-from conftest import mavlink
 from quadrotor.airframe import load_airframe
 from quadrotor.geodetic import Home
 from quadrotor.wire import encode_hil, encode_standard

@@ -12,8 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
-
-from conftest import REPO, Peer, free_udp_port, mavlink, plant_env
+from plant_harness import REPO, Peer, free_udp_port, mavlink, plant_env
 
 pytestmark = pytest.mark.processes
 M = mavlink

@@ -6,9 +6,9 @@ import math
 import time
 
 import pytest
-from flight import hover_items, item_int, upload
+from plant_flight import hover_items, item_int, upload
+from plant_harness import Peer, mavlink
 
-from conftest import Peer, mavlink
 from quadrotor.mission import MissionItem
 
 pytestmark = pytest.mark.processes

@@ -10,9 +10,9 @@ import time
 from pathlib import Path
 
 import pytest
-from flight import arm_and_start, fly, hover_items, upload
+from plant_flight import arm_and_start, fly, hover_items, upload
+from plant_harness import Peer, mavlink, plant_env
 
-from conftest import Peer, mavlink, plant_env
 from sitl_plant.links import signing_key
 
 pytestmark = pytest.mark.processes

@@ -6,7 +6,8 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from conftest import Peer, mavlink
+from plant_harness import Peer, mavlink
+
 from quadrotor.airframe import load_airframe
 from quadrotor.geodetic import Home
 from quadrotor.mission import MissionItem, items_from_points
