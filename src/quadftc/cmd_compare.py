@@ -71,7 +71,7 @@ def metrics_row(law: str, code: int, reason: str, s: dict[str, Any] | None, chec
 
 
 HEADER = ("controller", "verdict", "crash t (s)", "crash reason", "yaw lost t (s)", "RMS err (m)", "max err (m)",
-          "final err (m)", "max tilt (deg)", "motor sat % (1/2/3/4)", "wall (s)", "= simulate")
+          "final err (m)", "max tilt (deg)", "motor sat % (1/2/3/4)", "flight wall (s)", "= simulate")
 
 
 def table_lines(rows: list[dict[str, Any]]) -> list[str]:

@@ -12,6 +12,7 @@ GCS part runs, and the verdict needs their record files to be exact (see docs/gr
 from __future__ import annotations
 
 import contextlib
+import json
 import math
 import socket
 import time
@@ -127,6 +128,13 @@ class FlightRunner:
         self.experiment_end: str | None = None
         self.disarm_result: str | None = None
         self.exit_codes: dict[str, int] = {}
+        self.phases: dict[str, float] = {}  # wall seconds of each step, for the summary
+        self._t_phase = time.monotonic()
+
+    def _phase(self, name: str) -> None:
+        now = time.monotonic()
+        self.phases[name] = round(now - self._t_phase, 3)
+        self._t_phase = now
 
     # ------------------------------------------------------------------------------------------------ helpers
     def position_error(self, t_s: float, p: tuple[float, float, float]) -> float:
@@ -168,6 +176,7 @@ class FlightRunner:
                 self._fly(items)
                 if self.children is not None:
                     self.exit_codes = self.children.stop_all()
+                    self._phase("disarm_and_stop")
         except NotFlown as exc:
             self.progress.done()
             return FlyOutcome(EXIT_NOT_FLOWN, str(exc), self.out, pids=pids)
@@ -196,6 +205,7 @@ class FlightRunner:
         assert gcs is not None
         v = gcs.view
         gcs.wait_vehicle(self.opts.heartbeat_timeout_s, self._child_dead)
+        self._phase("start_to_heartbeat")
         if v.armed:
             raise NotFlown(f"the vehicle (system {v.system}) is armed already; disarm it before a flight")
         if self.children is not None:
@@ -222,6 +232,7 @@ class FlightRunner:
             with contextlib.suppress(GroundStationError):
                 gcs.disarm(force=False)
             raise NotFlown(f"mission start refused: {result_text(r)}" + self._said(t_start))
+        self._phase("upload_arm_ready_start")
         self.wall_start = time.monotonic()
         self.progress.message(f"mission started ({'real time' if self.opts.realtime else 'lockstep'}); flying "
                               f"{self.sc.duration_s:g} s of mission time")
@@ -229,6 +240,7 @@ class FlightRunner:
             self._watch()
         finally:
             self.wall_end = time.monotonic()
+            self._phase("flight")
             self._end()
 
     def _said(self, since: float) -> str:
@@ -339,10 +351,9 @@ class FlightRunner:
                                                                  else " given (--plant-record/--companion-record)"))
         try:
             flight = load_stack_flight(self.sc, plant_csv, comp_csv)
+            self._phase("read_and_judge_records")
         except ValueError as exc:
             return FlyOutcome(EXIT_NOT_FLOWN, f"the records cannot be read: {exc}", self.out)
-        import json
-
         stats_path = self.out / "companion-stats.json"
         stats = json.loads(stats_path.read_text()) if stats_path.exists() else None
         flown_s = float(flight.data.t[-1])
@@ -354,6 +365,7 @@ class FlightRunner:
             "end": self.end_reason,
             "final_row": flight.final_row,
             "plant_record_rows": flight.rows_recorded,
+            "wall_phases_s": self.phases,
         }
         if stats is not None:
             extra["companion_clip_counts"] = stats.get("clip_counts")  # every update, the overrun included
@@ -370,7 +382,14 @@ class FlightRunner:
         if self.opts.connect:
             extra["connect"] = self.opts.connect
         summary = build_summary(self.sc, flight.acc, extra)
-        write_flight_dir(self.out, flight.data, summary, plots=self.opts.plots)
+        write_flight_dir(self.out, flight.data, summary, plots=False)
+        self._phase("write_csv_and_summary")
+        if self.opts.plots:
+            from quadftc.plots import plot_flight
+
+            plot_flight(flight.data, summary, self.out)
+            self._phase("plots")
+        (self.out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
         if summary["completed"]:
             return FlyOutcome(EXIT_COMPLETED, "", self.out, summary, flight.data)
         if summary["crash"] is not None:
@@ -383,8 +402,6 @@ class FlightRunner:
 
     def _telemetry_outcome(self, wall: float, why: str) -> FlyOutcome:
         """Without records (a vehicle we did not start): what the telemetry shows, marked as such."""
-        import json
-
         v = self.gcs.view if self.gcs is not None else None
         flown = v.mission_time_s if v is not None else 0.0
         crashed = self.plant_crash is not None or self.experiment_end is not None
