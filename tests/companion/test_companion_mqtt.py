@@ -135,3 +135,33 @@ def test_controller_switch_in_flight_is_bumpless_and_disarm_commands_reach_the_p
     F_cmd, F_sat = v_c[:, 10], v_c[:, 14]
     assert abs(F_cmd[k] - F_sat[k - 1]) < 1e-9  # the new law's first thrust command = what the filter held
     assert abs(v_c[k, 13] - v_c[k - 1, 17]) < 1e-9  # tau_psi likewise (its PID has an integral term)
+
+
+def test_fault_onset_and_crash_reach_mqtt_as_events(procs):
+    """A dead motor (gamma = 1) injected in flight: the plant's fault onset and crash come out as MQTT events; the
+    companion stops flying (zero outputs) and stays up."""
+    from quadrotor.geodetic import Home
+    from quadrotor.mission import items_from_points
+
+    port = free_tcp_port()
+    procs.mosquitto(port)
+    sub = Subscriber(port)
+    items = items_from_points([(0, 0, 0, 0), (5, 0, 0, 1.5), (10, 0, 0, 1.5)], Home())
+    f = start_flight(procs, items, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}"))
+    try:
+        sub.wait(lambda: sub.of("/telemetry"), 15.0, "telemetry")
+        f.start_mission()
+        f.fly_until(1.0)
+        sub.publish("quadftc/1/cmd", json.dumps({"cmd": "inject_fault", "motor": 1, "gamma": 1.0, "onset_s": 3.0}))
+        onset = sub.wait(lambda: sub.events("fault_onset"), 20.0, "fault_onset")[0]
+        assert "motor 1 hard-over gamma 1" in onset["text"]
+        crash = sub.wait(lambda: sub.events("crash"), 20.0, "crash")[0]
+        assert crash["text"].startswith("crash: ")
+        sub.wait(lambda: sub.events("mission_stopped"), 10.0, "mission_stopped")
+        assert f.companion.alive()
+        assert f.companion.terminate() == 0
+    finally:
+        f.gcs.close()
+        sub.close()
+    _, rec = read_plant_record(f.plant_record)
+    assert rec[-1, 0] * 1e-6 < 5.0  # it came down soon after the onset at 3 s
