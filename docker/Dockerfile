@@ -43,6 +43,9 @@ RUN useradd --uid "$UID" --create-home --shell /usr/sbin/nologin quadftc \
     && chmod 1777 /flights "$MPLCONFIGDIR" "$NUMBA_CACHE_DIR"
 USER quadftc
 WORKDIR /flights
+# Compile the numba kernels once, here, into NUMBA_CACHE_DIR: otherwise every container compiles them at start
+# (about 15 s of CPU each; plant and companion starting together on two cores take twice that).
+RUN quadftc simulate --duration 2 --no-plots --out /tmp/warm-up >/dev/null && rm -rf /tmp/warm-up
 
 # 14540: plant -> companion (offboard link), 14550: plant -> ground station. UDP, as in PX4 SITL.
 EXPOSE 14540/udp 14550/udp
