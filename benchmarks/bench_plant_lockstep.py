@@ -55,6 +55,12 @@ def _recv_msg(s: socket.socket, mav, kind: str, timeout: float = 10.0):
     raise TimeoutError(kind)
 
 
+def _cpu_s(pid: int) -> float:
+    """user + system CPU seconds of a process (Linux /proc)."""
+    f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def run_process(periods: int, record: bool) -> dict[str, float]:
     gcs, comp = _sock(), _sock()
     tmp = Path(tempfile.mkdtemp())
@@ -100,12 +106,15 @@ def run_process(periods: int, record: bool) -> dict[str, float]:
             t_us = struct.unpack_from("<Q", data, 10)[0]
             if t_start is None:
                 t_start = time.perf_counter()
+                cpu0 = _cpu_s(proc.pid)
             comp.sendto(packer.frame(seq, t_us, 0, u, u, u, u, *([0.0] * 12), 128), addr)
             seq = (seq + 1) & 0xFF
             done += 1
         wall = time.perf_counter() - t_start
+        cpu = _cpu_s(proc.pid) - cpu0
         return {"periods": periods, "wall_s": wall, "datagrams_per_s": periods / wall,
-                "x_real_time": periods * 0.004 / wall}
+                "x_real_time": periods * 0.004 / wall, "cpu_us_per_period": cpu / periods * 1e6,
+                "load": os.getloadavg()[0]}
     finally:
         proc.send_signal(2)  # SIGINT: a clean stop (and the profile, if any, is written)
         proc.wait(10)
@@ -145,7 +154,9 @@ def main() -> None:
     r = run_process(a.periods, a.record)
     print(f"lockstep through the plant process ({'with' if a.record else 'without'} --record): "
           f"{r['datagrams_per_s']:.0f} state datagrams/s = {r['x_real_time']:.1f}x real time "
-          f"({r['periods']} periods in {r['wall_s']:.2f} s)")
+          f"({r['periods']} periods in {r['wall_s']:.2f} s); plant CPU {r['cpu_us_per_period']:.0f} us/period "
+          f"(= {4000 / r['cpu_us_per_period']:.0f}x real time if it had a core to itself); load average "
+          f"{r['load']:.1f} on {os.cpu_count()} CPUs")
 
 
 if __name__ == "__main__":

@@ -160,7 +160,7 @@ class Autopilot:
             return mav.MAV_STATE_EMERGENCY
         if self.terminated:
             return mav.MAV_STATE_FLIGHT_TERMINATION
-        if self.fault_reported or self.failsafe.active or self.companion_lost:
+        if self.fault_reported or self.companion_lost:
             return mav.MAV_STATE_CRITICAL
         return mav.MAV_STATE_ACTIVE if self.armed else mav.MAV_STATE_STANDBY
 
@@ -352,6 +352,24 @@ class Autopilot:
         log.info("mission started (%s)", "real time" if self.cfg.realtime else "lockstep")
         return mav.MAV_RESULT_ACCEPTED
 
+    def land(self) -> int:
+        """MAV_CMD_NAV_LAND: the open-loop descent of the landing failsafe, then disarm at touchdown."""
+        if not self.armed or not self.stepping:
+            return mav.MAV_RESULT_DENIED
+        if self.failsafe.active:
+            return mav.MAV_RESULT_ACCEPTED if self.failsafe.action == LOSS_LAND else mav.MAV_RESULT_DENIED
+        now = time.monotonic()
+        if not self.vehicle.taken_off:
+            self.statustext(mav.MAV_SEVERITY_INFO, "land: on the ground; disarmed")
+            self._disarm()
+            return mav.MAV_RESULT_ACCEPTED
+        self.failsafe.trigger(LOSS_LAND, self.vehicle.t_us, self._held, reason="land")
+        self._awaiting = False
+        self._next_step_wall = now
+        self.statustext(mav.MAV_SEVERITY_INFO, f"land: open-loop descent from t={self.vehicle.t_us * 1e-6:.3f}")
+        self.broadcast(self.builders.heartbeat())
+        return mav.MAV_RESULT_ACCEPTED
+
     def set_message_interval(self, link: Link, msgid: int, us: float) -> bool:
         return self.streams[link].set_interval(msgid, us, self.stream_us)
 
@@ -387,7 +405,7 @@ class Autopilot:
             self.landed_by_failsafe = True
             self.armed = False
             self.statustext(mav.MAV_SEVERITY_ALERT,
-                            f"failsafe: touched down at t={t:.3f}, vz {v.x[11]:.2f} m/s; disarmed")
+                            f"{self.failsafe.reason}: touched down at t={t:.3f}, vz {v.x[11]:.2f} m/s; disarmed")
         else:
             self.statustext(mav.MAV_SEVERITY_EMERGENCY, f"crash: {reason} at t={t:.3f}")
         self.broadcast(self.builders.heartbeat())

@@ -3,7 +3,8 @@
 Supported: ``MAV_CMD_COMPONENT_ARM_DISARM`` (400; param2 = 21196 forces a disarm in the air),
 ``MAV_CMD_MISSION_START`` (300), ``MAV_CMD_SET_MESSAGE_INTERVAL`` (511), ``MAV_CMD_GET_MESSAGE_INTERVAL`` (510),
 ``MAV_CMD_REQUEST_MESSAGE`` (512), ``MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES`` (520),
-``MAV_CMD_DO_SET_MISSION_CURRENT`` (224). Anything else: ``MAV_RESULT_UNSUPPORTED``. A requested message follows
+``MAV_CMD_DO_SET_MISSION_CURRENT`` (224), ``MAV_CMD_NAV_LAND`` (21: the plant's open-loop descent, see
+failsafe.py). Anything else: ``MAV_RESULT_UNSUPPORTED``. A requested message follows
 its ACK.
 """
 
@@ -23,7 +24,7 @@ FORCE_DISARM_MAGIC = 21196
 
 SUPPORTED = (mav.MAV_CMD_COMPONENT_ARM_DISARM, mav.MAV_CMD_MISSION_START, mav.MAV_CMD_SET_MESSAGE_INTERVAL,
              mav.MAV_CMD_GET_MESSAGE_INTERVAL, mav.MAV_CMD_REQUEST_MESSAGE,
-             mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mav.MAV_CMD_DO_SET_MISSION_CURRENT)
+             mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mav.MAV_CMD_DO_SET_MISSION_CURRENT, mav.MAV_CMD_NAV_LAND)
 
 
 def _params(m: Any) -> tuple[float, ...]:
@@ -76,6 +77,8 @@ class Commands:
             else:
                 result = mav.MAV_RESULT_ACCEPTED
                 then = _sender(link, addr, build())
+        elif cmd == mav.MAV_CMD_NAV_LAND:
+            result = ap.land()
         elif cmd == mav.MAV_CMD_DO_SET_MISSION_CURRENT:
             ok = math.isfinite(p[0]) and ap.missions.set_current(int(p[0]))
             result = mav.MAV_RESULT_ACCEPTED if ok else mav.MAV_RESULT_DENIED

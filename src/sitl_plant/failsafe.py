@@ -11,6 +11,9 @@ loops shown unhealthy in ``SYS_STATUS``, ``system_status`` CRITICAL, and ``COM_O
 
 The plant then steps by itself at wall pace (lockstep stops waiting for the companion); later companion answers
 are ignored until the next mission.
+
+``MAV_CMD_NAV_LAND`` from a ground station starts the same open-loop descent ("land: ..." messages instead of
+"failsafe: ..."; the companion is not reported lost).
 """
 
 from __future__ import annotations
@@ -29,9 +32,11 @@ class Failsafe:
     action: int = LOSS_LAND
     since_t_us: int = 0
     hold_w2: list[float] = field(default_factory=lambda: [0.0] * 4)
+    reason: str = "failsafe"  # the prefix of its messages: "failsafe" (companion lost) or "land" (commanded)
 
-    def trigger(self, action: int, t_us: int, last_w2: list[float]) -> None:
+    def trigger(self, action: int, t_us: int, last_w2: list[float], reason: str = "failsafe") -> None:
         self.active = True
+        self.reason = reason
         self.action = action
         self.since_t_us = t_us
         self.hold_w2 = list(last_w2)

@@ -271,3 +271,20 @@ def test_realtime_paced_by_wall_clock(start_plant):
     assert 0.8 <= sim <= 1.1  # ~1 s of simulated time in ~1 s of wall time
     _, text = g.expect_text("failsafe: companion lost", timeout=3.0)
     assert text.endswith("action: land")
+
+
+def test_nav_land_command_descends_and_disarms(start_plant):
+    p = start_plant()
+    g, c = p.gcs, p.comp
+    assert g.command(M.MAV_CMD_NAV_LAND).result == M.MAV_RESULT_DENIED  # nothing to land
+    assert upload(g, hover_items(z=1.0)) == M.MAV_MISSION_ACCEPTED
+    arm_and_start(g)
+    fly(c, 500, z_ref=1.0)
+    assert g.command(M.MAV_CMD_NAV_LAND).result == M.MAV_RESULT_ACCEPTED
+    g.expect_text("land: open-loop descent")
+    hb = g.expect("HEARTBEAT", cond=lambda m: m.custom_mode == AUTO_LAND)
+    assert hb.system_status == M.MAV_STATE_ACTIVE  # commanded, not a failsafe
+    sev, _ = g.expect_text("land: touched down", timeout=10.0)
+    assert sev == M.MAV_SEVERITY_ALERT
+    g.expect("HEARTBEAT", cond=lambda m: not m.base_mode & ARMED)
+    assert not [t for _, t in g.texts() if t.startswith(("failsafe", "crash"))]
