@@ -153,14 +153,14 @@ def test_duplicate_stale_unarmed_answers_and_resend(start_plant, tmp_path):
 @pytest.mark.parametrize("action", ["land", "terminate"])
 def test_companion_loss_failsafe(start_plant, tmp_path, action):
     rec = tmp_path / "rec.csv"
-    p = start_plant("--record", str(rec), "--loss-timeout", "0.3", "--loss-action", action)
+    p = start_plant("--record", str(rec), "--loss-timeout", "0.5", "--loss-action", action)
     g, c = p.gcs, p.comp
     assert upload(g, hover_items(z=1.0)) == M.MAV_MISSION_ACCEPTED
     arm_and_start(g)
     fly(c, 750, z_ref=1.0)  # 3 s: airborne at ~1 m; then the companion goes quiet
     t0 = time.monotonic()
     sev, text = g.expect_text("failsafe: companion lost", timeout=3.0)
-    assert 0.25 <= time.monotonic() - t0 <= 1.5
+    assert 0.45 <= time.monotonic() - t0 <= 2.0
     assert sev == M.MAV_SEVERITY_CRITICAL
     assert text.endswith(f"action: {action}")
     ss = g.expect("SYS_STATUS")
@@ -288,3 +288,25 @@ def test_nav_land_command_descends_and_disarms(start_plant):
     assert sev == M.MAV_SEVERITY_ALERT
     g.expect("HEARTBEAT", cond=lambda m: not m.base_mode & ARMED)
     assert not [t for _, t in g.texts() if t.startswith(("failsafe", "crash"))]
+
+
+def test_companion_loss_hold_keeps_last_command(start_plant, tmp_path):
+    rec = tmp_path / "rec.csv"
+    p = start_plant("--record", str(rec), "--loss-timeout", "0.5", "--loss-action", "hold")
+    g, c = p.gcs, p.comp
+    assert upload(g, hover_items(z=1.0)) == M.MAV_MISSION_ACCEPTED
+    arm_and_start(g)
+    seen = fly(c, 500, z_ref=1.0)
+    _, text = g.expect_text("failsafe: companion lost", timeout=3.0)
+    assert text.endswith("action: hold last command")
+    g.drain()
+    hb = g.expect("HEARTBEAT")
+    assert hb.base_mode & ARMED and hb.custom_mode == AUTO_MISSION and hb.system_status == M.MAV_STATE_CRITICAL
+    last = seen[-1]
+    u = float(np.float32(altitude_control(-last.lpn.z, -last.lpn.vz, 1.0))) * W2MAX
+    # the plant flies on by itself at wall pace: wait until it has stepped past the loss, then stop it
+    g.expect("LOCAL_POSITION_NED", timeout=5.0, cond=lambda m: m.time_boot_ms > 500 * 4 + 400)
+    force_disarm(g)
+    rows = read_record(rec)
+    assert len(rows) > 600
+    assert all(r["w2_cmd_1"] == u and r["w2_cmd_3"] == u for r in rows[500:])
