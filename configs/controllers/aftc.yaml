@@ -13,14 +13,20 @@ fdi:
   residual_debounce_s: 0.012
   residual_tau_s: 0.004      # low-pass time constant of the residual (one control period)
 reconfiguration:
-  cap_margin_w2: 8           # allocate the faulty motor up to (estimated cap - margin), 1 % of [w^2]max
+  cap_margin_w2: 4           # allocate the faulty motor up to (estimated cap - margin): ESC rpm quantisation ~ +-3
   yaw_margin: 0.1            # give yaw up when the estimated cap < (1 + margin) m g / (4 b)
   yaw_lead_s: 0.02           # Eq. (4) uses psi + dpsi * lead (the saturation filter's lag, 1 / tau)
   max_tilt_rad: 0.35         # largest tilt the position loops may ask for in the active modes
   # A world-fixed tilt A of a vehicle spinning at r needs roll/pitch torques 2 I r^2 A in Eq. (1): the tilt asked
   # for is limited so that this takes at most this fraction of the torque the motors can give both ways.
   tilt_torque_fraction: 0.5
+  # ... with r taken as at least this (rad/s): while the spin builds up, the attitude loop can follow no more tilt
+  # than its torque gives at this bandwidth.
+  tilt_rate_min: 5
   torque_fraction: 0.95      # roll/pitch torque commands clipped to this fraction of that symmetric authority
+  # Thrust demand limited to the largest thrust with roll and pitch balanced less this (units of w^2), so that
+  # the altitude loop never spends the roll/pitch authority (the allocation itself ranks thrust first).
+  thrust_reserve_w2: 30
 # Attitude CISMC in the active modes (tracking the rotating attitude reference with its derivatives): stiffer
 # than Table 4's (k1 = 3), which cannot follow a reference turning at the spin rate.
 attitude:

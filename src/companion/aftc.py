@@ -27,8 +27,8 @@ MODES = ("passive", "reallocated", "relaxed-yaw")
 (AP_SOURCE, AP_ARM_Z, AP_ESC_PERIOD, AP_ESC_THR, AP_ESC_DEB, AP_RES_THR, AP_RES_DEB, AP_RES_TAU, AP_CAP_MARGIN,
  AP_YAW_MARGIN, AP_YAW_LEAD, AP_B, AP_LB, AP_D, AP_W2MAX, AP_HOVER_W2, AP_IX, AP_IY, AP_IZ) = range(19)
 AP_ATT = 19  # 8: phi k0, k1, K, mu, theta k0, k1, K, mu
-AP_TILT_MAX, AP_TILT_FRAC, AP_TORQUE_FRAC = 27, 28, 29
-N_AP = 30
+AP_TILT_MAX, AP_TILT_FRAC, AP_TORQUE_FRAC, AP_THRUST_RESERVE, AP_TILT_RATE_MIN = 27, 28, 29, 30, 31
+N_AP = 32
 
 # State block layout (inside the controller's state vector, from C_AFTC on).
 S_MODE, S_ARMED, S_RES_VALID = 0, 1, 2
@@ -61,12 +61,14 @@ class AftcConfig:
     residual_threshold_w2: float = 40.0
     residual_debounce_s: float = 0.012
     residual_tau_s: float = 0.004
-    cap_margin_w2: float = 8.0
+    cap_margin_w2: float = 4.0
     yaw_margin: float = 0.1
     yaw_lead_s: float = 0.02
     max_tilt_rad: float = 0.35
     tilt_torque_fraction: float = 0.5
     torque_fraction: float = 0.95
+    thrust_reserve_w2: float = 30.0
+    tilt_rate_min: float = 5.0
     attitude: tuple[float, ...] = (1.0, 10.0, 30.0, 1.0, 1.0, 10.0, 30.0, 1.0)
 
     def __post_init__(self) -> None:
@@ -74,7 +76,8 @@ class AftcConfig:
             raise AftcConfigError(f"aftc fdi.source {self.source!r} is not known; allowed: {', '.join(FDI_SOURCES)}")
         for key in ("arm_height_m", "esc_threshold_w2", "esc_debounce_s", "residual_threshold_w2",
                     "residual_debounce_s", "cap_margin_w2", "yaw_margin", "yaw_lead_s", "esc_rate_hz",
-                    "max_tilt_rad", "tilt_torque_fraction", "torque_fraction"):
+                    "max_tilt_rad", "tilt_torque_fraction", "torque_fraction", "thrust_reserve_w2",
+                    "tilt_rate_min"):
             v = getattr(self, key)
             if not (math.isfinite(v) and v >= 0.0):
                 raise AftcConfigError(f"aftc {key} = {v!r} is out of range; allowed >= 0")
@@ -143,6 +146,8 @@ def aftc_vector(cfg: AftcConfig, af: Airframe, control_period_us: int) -> np.nda
     v[AP_TILT_MAX] = cfg.max_tilt_rad
     v[AP_TILT_FRAC] = cfg.tilt_torque_fraction
     v[AP_TORQUE_FRAC] = cfg.torque_fraction
+    v[AP_THRUST_RESERVE] = cfg.thrust_reserve_w2
+    v[AP_TILT_RATE_MIN] = cfg.tilt_rate_min
     return v
 
 
@@ -197,3 +202,11 @@ def aftc_report(ast: np.ndarray, w2_max: float, source: str) -> dict[str, object
         "allocation_gave_way_periods": {"thrust": int(ast[S_ALLOC_FLAGS]), "roll_pitch": int(ast[S_ALLOC_FLAGS + 1]),
                                         "yaw": int(ast[S_ALLOC_FLAGS + 2])},
     }
+
+
+@kernel
+def balanced_thrust_max(caps: np.ndarray, aft: np.ndarray) -> float:
+    """The largest thrust with roll and pitch balanced (w1 = w3, w2 = w4) less a reserve, so that the altitude
+    loop can never use up the motors' roll/pitch authority (near a dead motor that would flip the vehicle)."""
+    s = 2.0 * min(caps[0], caps[2]) + 2.0 * min(caps[1], caps[3]) - aft[AP_THRUST_RESERVE]
+    return aft[AP_B] * (s if s > 0.0 else 0.0)

@@ -25,6 +25,7 @@ from companion.aftc import (
     AP_LB,
     AP_TILT_FRAC,
     AP_TILT_MAX,
+    AP_TILT_RATE_MIN,
     AP_TORQUE_FRAC,
     AP_YAW_LEAD,
     N_ASTATE,
@@ -35,6 +36,7 @@ from companion.aftc import (
     AftcConfig,
     aftc_report,
     aftc_vector,
+    balanced_thrust_max,
     load_aftc_config,
     motor_caps,
     relaxed_reference_derivatives,
@@ -163,10 +165,18 @@ def control_step(law: int, t: float, xm: np.ndarray, times: np.ndarray, points: 
                                               pidg[2, 1], pidg[2, 2], dt)
         if opts[OPT_Z_FF] != 0.0:
             u1 += m * g
+    if active:
+        # Limits as estimated; thrust demand kept below what leaves roll and pitch balanced (companion.aftc).
+        motor_caps(ast, aft, ast[S_CAPS:S_CAPS + 4])
+        f_bal = balanced_thrust_max(ast[S_CAPS:S_CAPS + 4], aft)
+        if u1 > f_bal:
+            u1 = f_bal
     u1_div = u1
     if u1_div < opts[OPT_U1_MIN]:
         u1_div = opts[OPT_U1_MIN]
         cst[C_CLIP_U1] += 1.0
+    sigma_x_old = cst[C_SIGMA + 0]
+    sigma_y_old = cst[C_SIGMA + 1]
     if law != 1:
         ux, cst[C_SIGMA + 0] = cismc_channel(xm[6] - ref[0], xm[7] - ref[3], p[P_H9] * xm[7] - ref[6], u1_div / m,
                                             cst[C_SIGMA + 0], cis[0, 0], cis[0, 1], cis[0, 2], cis[0, 3], dt)
@@ -185,11 +195,10 @@ def control_step(law: int, t: float, xm: np.ndarray, times: np.ndarray, points: 
     if active:
         # What the (estimated) motor limits leave for roll and pitch at this thrust, and the tilt that needs.
         caps = ast[S_CAPS:S_CAPS + 4]
-        motor_caps(ast, aft, caps)
         auth_p, auth_r = symmetric_authority(caps, max(u1, 0.0) / aft[AP_B])
         tau_auth = aft[AP_LB] * min(auth_p, auth_r)
         tilt = aft[AP_TILT_MAX]
-        spin2 = 2.0 * aft[AP_IX] * dpsi * dpsi
+        spin2 = 2.0 * aft[AP_IX] * max(dpsi * dpsi, aft[AP_TILT_RATE_MIN] * aft[AP_TILT_RATE_MIN])
         if spin2 > 0.0 and aft[AP_TILT_FRAC] * tau_auth / spin2 < tilt:
             tilt = aft[AP_TILT_FRAC] * tau_auth / spin2
         norm = math.sqrt(ux * ux + uy * uy)
@@ -197,6 +206,9 @@ def control_step(law: int, t: float, xm: np.ndarray, times: np.ndarray, points: 
         if norm > lim_xy:
             ux *= lim_xy / norm
             uy *= lim_xy / norm
+            # Anti-windup: the conditional integrators of x and y hold while the tilt is limited.
+            cst[C_SIGMA + 0] = sigma_x_old
+            cst[C_SIGMA + 1] = sigma_y_old
     phi_d, theta_d, clips = attitude_reference(ux, uy, yaw_inv)
     cst[C_CLIP_ASIN] += clips
     out[O_PHID] = phi_d
