@@ -290,7 +290,7 @@ class Flight:
     def start_mission(self) -> None:
         self.gcs.arm_and_start()
 
-    def fly_until(self, t_s: float, timeout: float = 60.0) -> None:
+    def fly_until(self, t_s: float, timeout: float = 120.0) -> None:
         self.gcs.wait_mission_time(t_s, timeout, [self.plant, self.companion])
 
     def finish(self) -> None:
@@ -311,10 +311,12 @@ def start_flight(procs: Processes, items: list[MissionItem] | None = None, compa
     rec_p, rec_c, stats = tmp / f"plant-{n}.csv", tmp / f"companion-{n}.csv", tmp / f"stats-{n}.json"
     gcs = Gcs(gp)
     try:
-        plant = procs.plant(gp, cp, rec_p, *plant_args)
+        # A loaded machine can stall a process for seconds; the plant's companion-loss failsafe (wall clock) must
+        # not end a flight whose point is something else (the failsafe test sets its own timeout).
+        plant = procs.plant(gp, cp, rec_p, "--loss-timeout", "20", *plant_args)
         comp = procs.companion(cp, "--record", str(rec_c), "--stats", str(stats), *companion_args)
-        gcs.wait_vehicle(30.0)
-        wait_log(comp, "event connected", 30.0)
+        gcs.wait_vehicle(60.0)
+        wait_log(comp, "event connected", 60.0)
         gcs.upload(items or square_items())
         wait_log(comp, "event mission_downloaded", 15.0)
     except BaseException:

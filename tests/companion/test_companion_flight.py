@@ -158,7 +158,7 @@ def test_lost_datagrams_cost_time_not_numbers(procs):
 
 
 def test_killing_the_companion_mid_flight_triggers_the_plants_failsafe(procs):
-    f = start_flight(procs)
+    f = start_flight(procs, plant_args=("--loss-timeout", "1"))
     try:
         f.start_mission()
         f.fly_until(5.0)
