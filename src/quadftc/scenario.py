@@ -79,6 +79,7 @@ class Scenario:
 
     def settings(self) -> dict[str, Any]:
         """Every resolved parameter, for summary.json."""
+        from companion.aftc import load_aftc_config
         from companion.gains import load_cismc_gains, load_pid_gains
         from companion.saturation import ActuatorLimits
 
@@ -89,6 +90,7 @@ class Scenario:
             "controller": self.controller.as_dict(),
             "cismc_gains": load_cismc_gains(self.controller.cismc_gains).tolist(),
             "pid_gains": load_pid_gains(self.controller.pid_preset, self.controller.pid_gains).as_dict(),
+            **({"aftc": asdict(load_aftc_config(self.controller.aftc))} if self.controller.law == "aftc" else {}),
             "actuator_limits": ActuatorLimits.paper(af, self.controller.filter_tau).as_dict(),
             "timing": {"control_rate_hz": self.timing.control_rate_hz, "physics_rate_hz": self.timing.physics_rate_hz,
                        "integrator": "RK4, motors held over each control period"},
@@ -129,6 +131,9 @@ def add_scenario_arguments(p: argparse.ArgumentParser, *, multi_controller: bool
     g.add_argument("--control-rate", type=float, default=250.0, help="control rate, Hz (NOTES #5)")
     g.add_argument("--physics-rate", type=float, default=1000.0, help="RK4 rate, Hz (NOTES #5)")
     g.add_argument("--filter-tau", type=float, default=50.0, help="actuator filter bandwidth tau, 1/s (NOTES #3)")
+    g.add_argument("--aftc-config", default=None,
+                   help="parameters of the aftc law (fault detection, reconfiguration); default "
+                        "configs/controllers/aftc.yaml (docs/aftc.md)")
     g.add_argument("--state-source", default="standard", choices=STATE_SOURCES,
                    help="what the controller sees: ATTITUDE+LOCAL_POSITION_NED (float32) or HIL_STATE_QUATERNION")
     g.add_argument("--max-tilt", type=float, default=90.0, help="crash when |roll| or |pitch| exceeds this, deg")
@@ -152,7 +157,11 @@ def scenario_from_args(args: argparse.Namespace, law: str | None = None) -> Scen
             raise ScenarioError(f"PID preset {args.pid_preset!r} is not known; allowed: {', '.join(pid_presets())}")
         fault = Fault(args.fault_kind if args.gamma > 0 else "none", args.fault_motor, args.gamma, args.fault_time)
         ctrl = ControllerConfig(law=law, pid_preset=args.pid_preset, reference=args.reference,
-                                yaw_for_inversion=args.yaw_inversion, filter_tau=args.filter_tau)
+                                yaw_for_inversion=args.yaw_inversion, filter_tau=args.filter_tau,
+                                aftc=getattr(args, "aftc_config", None))
+        from companion.aftc import load_aftc_config
+
+        load_aftc_config(ctrl.aftc)
         sc = Scenario(airframe=args.airframe, controller=ctrl, fault=fault,
                       timing=Timing(args.control_rate, args.physics_rate),
                       criteria=CrashCriteria(args.max_tilt, args.max_position_error), duration_s=args.duration,

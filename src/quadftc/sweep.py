@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.aftc import N_ASTATE, aftc_report, load_aftc_config
 from quadftc.batch import ProgressBar, run_batch
 from quadftc.scenario import Scenario
 from quadftc.verdict import verdict_fields
@@ -24,7 +25,8 @@ def sweep(scenario: Scenario, laws: list[str], gammas: np.ndarray, show_progress
     results: dict[str, Any] = {}
     for law in laws:
         sc = scenario.with_controller(law).with_gamma(0.0)
-        acc = run_batch(sc, gammas, progress=ProgressBar(f"sweep {law:>5}") if show_progress else None)
+        info = np.zeros((len(gammas), N_ASTATE))
+        acc = run_batch(sc, gammas, progress=ProgressBar(f"sweep {law:>5}") if show_progress else None, info=info)
         rows = [verdict_fields(a, sc.duration_s) for a in acc]
         completed = [r["completed"] for r in rows]
         first_crash = next((float(g) for g, ok in zip(gammas, completed, strict=True) if not ok), None)
@@ -43,4 +45,8 @@ def sweep(scenario: Scenario, laws: list[str], gammas: np.ndarray, show_progress
             "rms_position_error_m": [r["rms_position_error_m"] for r in rows],
             "yaw_lost_time_s": [r["yaw_control_lost"]["time_s"] if r["yaw_control_lost"] else None for r in rows],
         }
+        if law == "aftc":
+            w2_max = sc.load_airframe().w2_max
+            source = load_aftc_config(sc.controller.aftc).source
+            results[law]["aftc"] = [aftc_report(row, w2_max, source) for row in info]
     return results
