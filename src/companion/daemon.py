@@ -336,6 +336,9 @@ class Companion:
                        vehicle_type=int(msg.type))
             self._want_download("vehicle connected")
             self._request_esc_stream()
+            for name in FAULT_PARAMS if self.link is not None else ():  # telemetry knows the vehicle's fault
+                self.link.send(mavlink.MAVLink_param_request_read_message(
+                    self.cfg.target_system, self.cfg.target_component, name.encode(), -1))
         self.last_heartbeat = now
         armed = bool(msg.base_mode & ARMED)
         if armed and not self.armed:

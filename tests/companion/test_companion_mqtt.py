@@ -41,6 +41,9 @@ def test_telemetry_commands_fault_and_a_broker_restart_leave_the_flight_bit_iden
     f = start_flight(procs, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}"))
     try:
         sub.wait(lambda: sub.of("/telemetry"), 15.0, "telemetry before the flight")
+        # the companion read the vehicle's fault parameters at connection: no fault yet
+        sub.wait(lambda: [p for _, p in sub.of("/telemetry") if p["fault"]["known"] and p["fault"]["motor"] == 0
+                          and p["fault"]["onset_s"] == 10.0], 10.0, "telemetry that knows the vehicle's fault state")
         # malformed commands: an error event each, nothing else changes
         for bad in (b"{not json", b'{"cmd":"inject_fault","motor":9,"gamma":0.5}', b'{"cmd":"warp"}'):
             sub.publish("quadftc/1/cmd", bad)
