@@ -217,12 +217,16 @@ class Companion:
         self.flying = False
         st = self.last_state
         self._send_controls(st.t_us if st is not None else 0, (0.0,) * N_CONTROLS, 0)
-        if self.responder.record is not None:
-            self.responder.record.flush()
+        self._flush_record()
         self.event("stopping", **self.stats.as_dict())
         if self.mqtt is not None:
             await self.mqtt.flush()
         log.info("stopped: %s", json.dumps(self.stats.as_dict()))
+
+    def _flush_record(self) -> None:
+        self.responder.record_pending()
+        if self.responder.record is not None:
+            self.responder.record.flush()
 
     def _write_stats(self) -> None:
         if not self.cfg.stats_path:
@@ -347,8 +351,7 @@ class Companion:
             self._want_download("vehicle armed")
         elif not armed and self.armed:
             self.event("disarmed")
-            if self.responder.record is not None:
-                self.responder.record.flush()
+            self._flush_record()
         self.armed = armed
         self.mode_mission = px4_mode_is_mission(int(msg.custom_mode))
         self._update_flying()
@@ -369,8 +372,7 @@ class Companion:
                 self._on_state(st, time.perf_counter())
         else:
             self.event("mission_stopped")
-            if self.responder.record is not None:
-                self.responder.record.flush()
+            self._flush_record()
 
     def _on_state(self, state: MeasuredState, t_recv: float) -> None:
         self.last_state = state
@@ -381,6 +383,7 @@ class Companion:
         controls, mode = answer
         self._send_controls(state.t_us, controls, mode)
         self.stats.add_answer(time.perf_counter() - t_recv)
+        self.responder.record_pending()
 
     def _send_controls(self, t_us: int, controls: tuple[float, ...], mode: int) -> None:
         if self.link is not None:
@@ -471,7 +474,7 @@ class Companion:
             "armed": self.armed, "flying": self.flying,
             "mission": {"current": self.mission_current[0], "total": self.mission_current[1],
                         "items": len(self.items) if self.items is not None else None},
-            "loop": self.stats.as_dict(),
+            "loop": self.stats.as_dict(max_age_s=1.0),
         }
 
     def fault_state(self, t: float) -> dict[str, Any]:

@@ -36,6 +36,7 @@ class LockstepResponder:
         self._pending: Controller | None = None
         self.switch_log: list[dict[str, object]] = []
         self.stale = 0
+        self._unrecorded: int | None = None  # t_us of an update whose record row is not written yet
         self.esc_pending: np.ndarray | None = None  # rpm of an ESC_TELEMETRY_1_TO_4 not yet given to the controller
 
     @property
@@ -45,6 +46,7 @@ class LockstepResponder:
     def start_mission(self) -> None:
         """A new mission: the controller starts from zero state."""
         self.controller.reset()
+        self._unrecorded = None
         if self.record is not None:
             self.record.restart()
         self._last_t_us = None
@@ -68,6 +70,7 @@ class LockstepResponder:
                     self.stale += 1
                     return None
                 self.start_mission()
+        self.record_pending()
         t0 = time.perf_counter()
         ctl = self.controller
         if self._pending is not None:
@@ -88,9 +91,15 @@ class LockstepResponder:
         self.stats.updates += 1
         self._last_t_us = state.t_us
         self._cached = (controls, FLYING_MODE)
-        if self.record is not None:
-            self.record.add(state.t_us, out)
+        self._unrecorded = state.t_us
         return self._cached
+
+    def record_pending(self) -> None:
+        """Write the last update's row; the daemon calls it after the answer is on its way (off the critical
+        path), and every update first writes the previous one, so no row is lost."""
+        if self._unrecorded is not None and self.record is not None:
+            self.record.add(self._unrecorded, self.controller.out)
+        self._unrecorded = None
 
     @property
     def output(self) -> np.ndarray:

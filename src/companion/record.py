@@ -29,7 +29,7 @@ class FlightRecord:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        self._rows: list[tuple[int, np.ndarray]] = []
+        self._rows: list[str] = []
         self._file: TextIO | None = None
         self.rows_written = 0
 
@@ -55,7 +55,8 @@ class FlightRecord:
         self.rows_written = 0
 
     def add(self, t_us: int, out: np.ndarray) -> None:
-        self._rows.append((t_us, out[OUT_INDEX]))
+        # Formatted now (~10 us) rather than at the flush, so a block write never stalls the loop for long.
+        self._rows.append(f"{t_us}," + ",".join(map(repr, out[OUT_INDEX].tolist())))
         if len(self._rows) >= _BLOCK:
             self.flush()
 
@@ -63,8 +64,7 @@ class FlightRecord:
         if self._file is None:
             return
         if self._rows:
-            lines = [f"{t_us}," + ",".join(map(repr, values.tolist())) for t_us, values in self._rows]
-            self._file.write("\n".join(lines) + "\n")
+            self._file.write("\n".join(self._rows) + "\n")
             self.rows_written += len(self._rows)
             self._rows.clear()
         self._file.flush()

@@ -145,5 +145,6 @@ def test_each_mission_starts_the_record_anew(tmp_path):
         r.start_mission()
         for k in range(2):
             r.answer(hover_state(k * 4000), True)
+            r.record_pending()  # as the daemon does once the answer is sent
     t, v = read_record(tmp_path / "c.csv")
     assert t.tolist() == [0, 4000] and v.shape == (2, 24)
