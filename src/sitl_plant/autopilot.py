@@ -202,7 +202,8 @@ class Autopilot:
             self.broadcast(mav.MAVLink_statustext_message(severity, c, self._statustext_id, i))
 
     def _send_state(self, now: float) -> None:
-        self.companion.send_raw(self.packer.datagram(self.vehicle.t_us, self.vehicle.x), frames=3)
+        s, h = self.builders.fields()
+        self.companion.send_raw(self.packer.datagram_from_fields(self.vehicle.t_us, s, h), frames=3)
         self.counters.states_sent += 1
         self._awaiting = True
         self._sent_at = now

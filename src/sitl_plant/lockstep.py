@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from quadrotor.geodetic import Home
-from quadrotor.wire import encode_hil, encode_standard_into
+from quadrotor.wire import HilFields, encode_hil, encode_standard_into
 from sitl_plant.framing import FramePacker
 from sitl_plant.links import Link
 from sitl_plant.mav import mavlink as mav
@@ -58,8 +58,10 @@ class StatePacker:
 
     def datagram(self, t_us: int, x: Any) -> bytes:
         encode_standard_into(x, self._std)
-        s = self._std.tolist()
-        h = encode_hil(x, self.home)
+        return self.datagram_from_fields(t_us, self._std.tolist(), encode_hil(x, self.home))
+
+    def datagram_from_fields(self, t_us: int, s: list[float], h: HilFields) -> bytes:
+        """The triple from already encoded fields (the 12 standard floats, the HIL fields)."""
         ms = t_us // 1000
         link = self.link
         if link.signed:

@@ -2,7 +2,7 @@
 
 Row k holds the state at the start of period k (the state sent to the companion, t_us = k * period), the command
 received for it (squared speeds, paper units, after clamping) and the applied squared speeds and caps after the
-period. Floats are written with ``repr`` (shortest round-trip form), so they read back bit-exactly. Each
+period. Floats are written with ``%.17g`` (17 significant digits), so they read back bit-exactly. Each
 ``MISSION_START`` starts a new file (truncates); the file is flushed at disarm, crash, SIGINT/SIGTERM.
 """
 
@@ -14,6 +14,7 @@ from typing import IO
 import numpy as np
 
 STATE_NAMES = ("phi", "dphi", "theta", "dtheta", "psi", "dpsi", "x", "dx", "y", "dy", "z", "dz")
+_ROW = "%d," + ",".join(["%.17g"] * 24) + "\n"  # one format string: twice as fast as joining reprs
 HEADER = ",".join(("t_us", *STATE_NAMES, *(f"w2_cmd_{i}" for i in range(1, 5)), *(f"w2_{i}" for i in range(1, 5)),
                    *(f"w2_cap_{i}" for i in range(1, 5))))
 
@@ -33,8 +34,7 @@ class Record:
     def row(self, t_us: int, x: list[float], w2_cmd: list[float], w2: np.ndarray, cap: np.ndarray) -> None:
         if self._f is None:
             return
-        self._f.write(f"{t_us},{','.join(map(repr, x))},{','.join(map(repr, w2_cmd))},"
-                      f"{','.join(map(repr, w2.tolist()))},{','.join(map(repr, cap.tolist()))}\n")
+        self._f.write(_ROW % (t_us, *x, *w2_cmd, *w2.tolist(), *cap.tolist()))
         self.rows += 1
 
     def flush(self) -> None:

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from quadrotor.wire import encode_hil, encode_standard_into
+from quadrotor.wire import HilFields, encode_hil, encode_standard_into
 from sitl_plant.mav import mavlink as mav
 
 if TYPE_CHECKING:
@@ -133,7 +133,7 @@ class Builders:
         self._cache_key: tuple[int, int] = (-1, -1)
         self._std_buf = np.empty(12)
         self._std: list[float] = [0.0] * 12
-        self._hil: Any = None
+        self._hil: HilFields | None = None
         self.by_id: dict[int, Callable[[], Any]] = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
             M.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
@@ -149,7 +149,8 @@ class Builders:
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
         }
 
-    def _fields(self) -> tuple[Any, Any]:
+    def fields(self) -> tuple[list[float], HilFields]:
+        """The current state encoded once per period and shared by the state triple and the stream."""
         key = (self.ap.epoch, self.ap.vehicle.step_index)
         if key != self._cache_key:
             x = self.ap.vehicle.x
@@ -189,22 +190,22 @@ class Builders:
                                             min(65535, st[1]), 0, 0, 0, 0)
 
     def attitude(self) -> Any:
-        s, _ = self._fields()
+        s, _ = self.fields()
         return M.MAVLink_attitude_message(self.t_us // 1000, *s[0:6])
 
     def local_position_ned(self) -> Any:
-        s, _ = self._fields()
+        s, _ = self.fields()
         return M.MAVLink_local_position_ned_message(self.t_us // 1000, *s[6:12])
 
     def global_position_int(self) -> Any:
-        s, h = self._fields()
+        s, h = self.fields()
         x = self.ap.vehicle.x
         hdg = round(math.degrees(s[2]) * 100.0) % 36000
         return M.MAVLink_global_position_int_message(self.t_us // 1000, h.lat, h.lon, h.alt,
                                                      int(round(x[10] * 1000.0)), h.vx, h.vy, h.vz, hdg)
 
     def hil_state_quaternion(self) -> Any:
-        _, h = self._fields()
+        _, h = self.fields()
         return M.MAVLink_hil_state_quaternion_message(self.t_us, list(h.attitude_quaternion), h.rollspeed,
                                                       h.pitchspeed, h.yawspeed, h.lat, h.lon, h.alt, h.vx, h.vy,
                                                       h.vz, 0, 0, 0, 0, 0)
