@@ -328,7 +328,8 @@ def start_flight(procs: Processes, items: list[MissionItem] | None = None, compa
 class Subscriber:
     """A paho-mqtt client in its own thread that records every message on ``quadftc/#``, reconnecting by itself."""
 
-    def __init__(self, port: int) -> None:
+    def __init__(self, port: int, ca: Path | None = None, username: str | None = None,
+                 password: str | None = None) -> None:
         import threading
 
         import paho.mqtt.client as mqtt
@@ -336,6 +337,10 @@ class Subscriber:
         self.messages: list[tuple[float, str, bytes]] = []
         self.lock = threading.Lock()
         self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=f"test-sub-{port}")
+        if ca is not None:
+            self.client.tls_set(ca_certs=str(ca))
+        if username is not None:
+            self.client.username_pw_set(username, password)
         self.client.on_connect = lambda c, u, f, rc, p=None: c.subscribe("quadftc/#", qos=1)
         self.client.on_message = self._on_message
         self.client.reconnect_delay_set(0.05, 0.5)
@@ -371,3 +376,41 @@ class Subscriber:
     def close(self) -> None:
         self.client.loop_stop()
         self.client.disconnect()
+
+
+def make_tls_files(tmp: Path) -> tuple[Path, Path, Path]:
+    """A throw-away CA and a server certificate for 127.0.0.1 (openssl CLI), for a TLS broker in the tests."""
+    ca_key, ca, key, csr, crt = (tmp / n for n in ("ca.key", "ca.pem", "server.key", "server.csr", "server.pem"))
+    ext = tmp / "san.ext"
+    ext.write_text("subjectAltName=IP:127.0.0.1\n")
+
+    def run(*args: str) -> None:
+        subprocess.run(["openssl", *args], check=True, capture_output=True, timeout=60)
+
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", str(ca_key), "-out", str(ca), "-days", "2",
+        "-subj", "/CN=quadftc test CA")
+    run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", str(key), "-out", str(csr), "-subj", "/CN=127.0.0.1")
+    run("x509", "-req", "-in", str(csr), "-CA", str(ca), "-CAkey", str(ca_key), "-CAcreateserial", "-out", str(crt),
+        "-days", "2", "-extfile", str(ext))
+    return ca, crt, key
+
+
+def start_tls_broker(procs: Processes, port: int, ca: Path, crt: Path, key: Path, passwd: Path | None) -> Proc:
+    conf = procs.tmp / f"mosquitto-tls-{port}.conf"
+    import getpass
+
+    # run as ourselves: as root, Mosquitto would drop to user "mosquitto", who cannot read the test's files
+    lines = [f"user {getpass.getuser()}", f"listener {port} 127.0.0.1", f"cafile {ca}", f"certfile {crt}",
+             f"keyfile {key}", "persistence false"]
+    lines += [f"password_file {passwd}", "allow_anonymous false"] if passwd else ["allow_anonymous true"]
+    conf.write_text("\n".join(lines) + "\n")
+    p = procs.start("mosquitto", [MOSQUITTO, "-c", str(conf)])
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        if p.popen.poll() is not None:
+            raise RuntimeError(f"mosquitto (TLS) exited: {p.log()}")
+        with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=0.2):
+            return p
+        time.sleep(0.02)
+    p.kill()
+    raise RuntimeError(f"mosquitto (TLS) did not listen on {port} within 5 s: {p.log()}")

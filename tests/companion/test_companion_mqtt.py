@@ -168,3 +168,28 @@ def test_fault_onset_and_crash_reach_mqtt_as_events(procs):
         sub.close()
     _, rec = read_plant_record(f.plant_record)
     assert rec[-1, 0] * 1e-6 < 5.0  # it came down soon after the onset at 3 s
+
+
+def test_tls_and_a_password_protected_broker(procs):
+    """mqtts:// with --mqtt-ca against a Mosquitto that requires TLS and a user name and password."""
+    import subprocess
+
+    from companion_stack import make_tls_files, start_tls_broker
+
+    ca, crt, key = make_tls_files(procs.tmp)
+    passwd = procs.tmp / "passwd"
+    subprocess.run(["mosquitto_passwd", "-b", "-c", str(passwd), "pilot", "s3cret"], check=True, timeout=30,
+                   capture_output=True)
+    port = free_tcp_port()
+    start_tls_broker(procs, port, ca, crt, key, passwd)
+    sub = Subscriber(port, ca=ca, username="pilot", password="s3cret")
+    f = start_flight(procs, companion_args=("--mqtt", f"mqtts://pilot:s3cret@127.0.0.1:{port}", "--mqtt-ca", str(ca)))
+    try:
+        tel = sub.wait(lambda: sub.of("/telemetry"), 20.0, "telemetry over TLS")
+        assert set(tel[0][1]) >= TELEMETRY_KEYS
+        assert sub.events("mission_downloaded")
+    finally:
+        f.gcs.close()
+        sub.close()
+    log = f.companion.log()
+    assert "MQTT connected to 127.0.0.1" in log
