@@ -203,8 +203,12 @@ class Companion:
                         workers.append(tg.create_task(self._telemetry_loop()))
                     await self.stop_event.wait()
                     await self._shutdown()
-                    for t in [*workers, *self._tasks]:
+                    for t in workers:
                         t.cancel()
+                    spawned = list(self._tasks)
+                    for t in spawned:
+                        t.cancel()
+                    await asyncio.gather(*spawned, return_exceptions=True)
         finally:
             for sig in (signal.SIGTERM, signal.SIGINT):
                 with contextlib.suppress(NotImplementedError, RuntimeError):

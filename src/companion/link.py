@@ -84,7 +84,7 @@ class MavLink:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             if self.mode == "udpin":
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                # no SO_REUSEADDR (pymavlink sets it): a second companion on the port must fail, not share it
                 sock.bind((self.host, self.port))
             else:
                 sock.bind(("0.0.0.0", 0))

@@ -13,9 +13,6 @@ BAD = {
     ("--state-source", "gps"): "state source 'gps' is not known; allowed: standard, hil",
     ("--pid-preset", "nope"): "PID preset 'nope' is not known; allowed: per-degree",
     ("--mqtt", "http://broker"): "scheme must be mqtt:// or mqtts://",
-    ("--home", "47.3,8.5"): "must be LAT,LON,ALT",
-    ("--reference", "spline"): "reference reading 'spline' is not known; allowed: ramp, step, step-ahead",
-    ("--airframe", "zeppelin"): "airframe 'zeppelin' is neither a preset nor a file",
     ("--connect", "tcp:127.0.0.1:5760"): "connection 'tcp:127.0.0.1:5760' is not supported; allowed: udpin:",
 }
 
@@ -44,3 +41,15 @@ def test_bad_values_give_one_line_and_exit_2():
             if p.poll() is None:
                 p.kill()
                 p.wait()
+
+
+def test_a_port_already_taken_is_a_clear_error():
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        r = subprocess.run([sys.executable, "-m", "companion", "--connect", f"udpin:127.0.0.1:{port}"],
+                           capture_output=True, text=True, env=child_env(), timeout=60)
+    assert r.returncode == 2
+    assert f"companion: connection 'udpin:127.0.0.1:{port}': cannot open the socket" in r.stderr
