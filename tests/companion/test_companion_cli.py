@@ -53,3 +53,11 @@ def test_a_port_already_taken_is_a_clear_error():
                            capture_output=True, text=True, env=child_env(), timeout=60)
     assert r.returncode == 2
     assert f"companion: connection 'udpin:127.0.0.1:{port}': cannot open the socket" in r.stderr
+
+
+def test_the_companion_imports_neither_the_plant_nor_the_ground():
+    code = ("import sys, companion.cli, companion.daemon; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('sitl_plant', 'quadftc')))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=child_env(), timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"
