@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from quadftc.cmd_fly import Terminated, add_fly_arguments, fly_options, sigterm_as_exception
+from quadftc.cmd_fly import add_fly_arguments, fly_options, signal_exit, stop_on_signals
 from quadftc.scenario import ScenarioError, add_scenario_arguments, controllers_from_arg, scenario_from_args
 
 DESCRIPTION = (
@@ -104,15 +104,16 @@ def run(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         print(f"quadftc compare: {exc}", file=sys.stderr)
         return 2
+    from quadftc.gcs import Interrupted
+
     t0 = time.monotonic()
     outcomes = []
     try:
-        with sigterm_as_exception():
+        with stop_on_signals():
             for sc, o in zip(scenarios, opts, strict=True):
                 outcomes.append(fly(sc, o))
-    except Terminated:
-        print("quadftc compare: terminated (SIGTERM); the plant and companion were stopped", file=sys.stderr)
-        return 143
+    except Interrupted as exc:
+        return signal_exit(exc.signum, "compare")
     wall = time.monotonic() - t0
     rows = []
     for sc, oc in zip(scenarios, outcomes, strict=True):

@@ -31,8 +31,9 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
                    help="the plant steps one period per companion answer: deterministic, as fast as it goes")
     m.add_argument("--realtime", dest="realtime", action="store_true",
                    help="the plant paces itself by the wall clock (a 60 s mission takes 60 s)")
-    g.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S",
-                   help="give up when no vehicle heartbeat arrives within S seconds")
+    g.add_argument("--heartbeat-timeout", type=float, default=None, metavar="S",
+                   help="give up when no vehicle heartbeat arrives within S seconds [10 with --connect; 60 for the "
+                        "plant fly starts, whose first start may compile its kernels]")
     g.add_argument("--wall-timeout", type=float, default=None, metavar="S",
                    help="give up when the flight has taken S wall seconds [2 x duration + 60]")
     g.add_argument("--mqtt", default=None, metavar="URL",
@@ -48,8 +49,10 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --connect: the --record file of that sitl_plant, for the exact verdict")
     c.add_argument("--companion-record", type=Path, default=None, metavar="CSV",
                    help="with --connect: the --record file of that companion")
-    c.add_argument("--end-action", default="disarm", choices=("disarm", "land", "none"),
-                   help="at the end: force-disarm (SITL: the record is flushed), MAV_CMD_NAV_LAND, or nothing")
+    c.add_argument("--end-action", default=None, choices=("disarm", "land", "none"),
+                   help="at the end: force-disarm (SITL: the plant flushes its record), MAV_CMD_NAV_LAND, or nothing "
+                        "[disarm for the daemons fly starts or whose records it has, none otherwise: never "
+                        "force-disarm a real vehicle in the air]")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -60,25 +63,35 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
 
 
-class Terminated(Exception):  # noqa: N818 - a signal, not a bug
-    pass
-
-
 @contextlib.contextmanager
-def sigterm_as_exception() -> Iterator[None]:
-    """SIGTERM unwinds like Ctrl-C, so the children are stopped by the same ``finally`` blocks."""
-    def _raise(_signum: int, _frame: Any) -> None:
-        raise Terminated()
+def stop_on_signals() -> Iterator[None]:
+    """SIGINT and SIGTERM end the flight at its next wait (``quadftc.gcs.Interrupted``), which then disarms and
+    stops the children in its ``finally`` blocks. A second signal of either kind raises at once."""
+    from quadftc.gcs import STOP_SIGNAL
 
+    def _flag(signum: int, _frame: Any) -> None:
+        if STOP_SIGNAL:
+            raise KeyboardInterrupt
+        STOP_SIGNAL.append(signum)
+
+    STOP_SIGNAL.clear()
     try:
-        old = signal.signal(signal.SIGTERM, _raise)
+        old = {s: signal.signal(s, _flag) for s in (signal.SIGINT, signal.SIGTERM)}
     except ValueError:  # not the main thread: leave signals alone
         yield
         return
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, old)
+        for s, h in old.items():
+            signal.signal(s, h)
+        STOP_SIGNAL.clear()
+
+
+def signal_exit(signum: int, what: str) -> int:
+    name = "SIGTERM" if signum == signal.SIGTERM else "SIGINT"
+    print(f"quadftc {what}: interrupted ({name}); the plant and companion were stopped", file=sys.stderr)
+    return 128 + signum
 
 
 def fly_options(args: argparse.Namespace, out: Path, label: str = "fly"):  # -> FlyOptions
@@ -109,12 +122,13 @@ def run(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         print(f"quadftc fly: {exc}", file=sys.stderr)
         return 2
+    from quadftc.gcs import Interrupted
+
     try:
-        with sigterm_as_exception():
+        with stop_on_signals():
             outcome = fly(sc, opts)
-    except Terminated:
-        print("quadftc fly: terminated (SIGTERM); the plant and companion were stopped", file=sys.stderr)
-        return 143
+    except Interrupted as exc:
+        return signal_exit(exc.signum, "fly")
     if outcome.code == EXIT_NOT_FLOWN and outcome.summary is None:
         print(f"quadftc fly: could not fly: {outcome.reason}", file=sys.stderr)
         return outcome.code

@@ -32,7 +32,8 @@ from quadrotor.mission import MissionItem
 
 EXIT_COMPLETED, EXIT_CRASHED, EXIT_NOT_FLOWN = 0, 1, 2
 END_ACTIONS = ("disarm", "land", "none")
-READY_TIMEOUT_S = 15.0  # companion: start-up (kernel loading) and mission download
+READY_TIMEOUT_S = 60.0  # companion: start-up (a cold numba cache compiles its kernels) and mission download
+START_HEARTBEAT_TIMEOUT_S = 60.0  # the plant fly starts: the same
 STALL_TIMEOUT_S = 10.0  # no mission time progress for this long (wall) = the stack has stalled
 EXTRA_PERIODS = 3  # periods the plant must fly beyond the end so that the end row is in its record
 
@@ -48,9 +49,9 @@ class FlyOptions:
     connect: str | None = None  # fly a vehicle that is already running
     plant_record: Path | None = None  # with connect: the record files the running processes write
     companion_record: Path | None = None
-    heartbeat_timeout_s: float = 10.0
+    heartbeat_timeout_s: float | None = None  # default: 10 s with connect, START_HEARTBEAT_TIMEOUT_S otherwise
     wall_timeout_s: float | None = None  # default: 2 x duration + 60 s
-    end_action: str = "disarm"
+    end_action: str | None = None  # None: disarm what we started (or whose records we have), else leave it
     plots: bool = True
     progress: bool = True
     mqtt: str | None = None  # passed to the companion
@@ -119,6 +120,7 @@ class FlightRunner:
         self._times, self._points, self._yaws = sched.times, sched.points, sched.yaw
         self._ref_mode = mode_code(scenario.controller.reference)
         self._ref = np.zeros(10)
+        self.position_error(0.0, (0.0, 0.0, 0.0))  # load (or compile) the kernel now, not mid-flight
         self.children: Children | None = None
         self.gcs: GroundStation | None = None
         self.wall_start: float | None = None
@@ -204,7 +206,8 @@ class FlightRunner:
         gcs = self.gcs
         assert gcs is not None
         v = gcs.view
-        gcs.wait_vehicle(self.opts.heartbeat_timeout_s, self._child_dead)
+        hb = self.opts.heartbeat_timeout_s or (10.0 if self.opts.connect else START_HEARTBEAT_TIMEOUT_S)
+        gcs.wait_vehicle(hb, self._child_dead)
         self._phase("start_to_heartbeat")
         if v.armed:
             raise NotFlown(f"the vehicle (system {v.system}) is armed already; disarm it before a flight")
@@ -323,14 +326,18 @@ class FlightRunner:
         gcs = self.gcs
         assert gcs is not None
         action = self.opts.end_action
+        if action is None:
+            action = "disarm" if self.children is not None or self.opts.plant_record else "none"
+        if action == "none":
+            self.progress.message("left the vehicle as it is (--end-action disarm or land to end its flight)")
         with contextlib.suppress(GroundStationError, OSError):
             if action == "disarm":
-                self.disarm_result = result_text(gcs.disarm(force=True))
+                self.disarm_result = result_text(gcs.disarm(force=True, interruptible=False))
             elif action == "land":
-                self.disarm_result = result_text(gcs.command(21))  # MAV_CMD_NAV_LAND
+                self.disarm_result = result_text(gcs.command(mavlink.MAV_CMD_NAV_LAND, interruptible=False))
             # the companion flushes its record when it sees the disarmed heartbeat (ours also get SIGTERM next,
             # which flushes too); a companion we did not start gets a moment for it
-            gcs.pump(0.2 if self.children is not None else 1.0)
+            gcs.pump(0.2 if self.children is not None else 1.0, interruptible=False)
 
     # ------------------------------------------------------------------------------------------------ verdict
     def _records(self) -> tuple[Path | None, Path | None]:
@@ -433,7 +440,7 @@ def fly(scenario: Scenario, opts: FlyOptions) -> FlyOutcome:
         items = scenario.mission_items()
     except ValueError as exc:
         return FlyOutcome(EXIT_NOT_FLOWN, str(exc), opts.out)
-    if opts.end_action not in END_ACTIONS:
+    if opts.end_action is not None and opts.end_action not in END_ACTIONS:
         return FlyOutcome(EXIT_NOT_FLOWN, f"end action {opts.end_action!r} is not known; allowed: "
                           f"{', '.join(END_ACTIONS)}", opts.out)
     return FlightRunner(scenario, opts).run(items)

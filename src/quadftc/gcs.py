@@ -31,6 +31,24 @@ class GroundStationError(RuntimeError):
     pass
 
 
+class Interrupted(Exception):  # noqa: N818 - a request, not a bug
+    """SIGINT or SIGTERM arrived: every wait ends at its next poll (at most 0.1 s later)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+# Set by the signal handler of cmd_fly / cmd_compare. A handler that raises could fire inside a ctypes callback
+# (numba loading a kernel), where the exception is printed and dropped; a flag read by every wait is not lost.
+STOP_SIGNAL: list[int] = []
+
+
+def check_interrupted() -> None:
+    if STOP_SIGNAL:
+        raise Interrupted(STOP_SIGNAL[0])
+
+
 def result_text(result: int) -> str:
     e = mavlink.enums["MAV_RESULT"].get(result)
     return f"{e.name}: {e.description.strip()}" if e is not None else f"MAV_RESULT {result}"
@@ -65,6 +83,22 @@ class VehicleView:
     fault_text: str | None = None
     last_rx_wall: float = 0.0
     _chunks: dict[int, dict[int, str]] = field(default_factory=dict)
+    _clock_base_ms: int = 0
+    _t_before_start: int | None = None  # set by restart_clock(); the next time stamp decides the base
+
+    def restart_clock(self) -> None:
+        """Mission time starts now. sitl_plant restarts its time stamps at MISSION_START; a real autopilot's
+        time_boot_ms runs on from boot. The first time stamp after the start's ACK tells which (UDP on loopback
+        keeps order, so it was sent after the start)."""
+        self._t_before_start = self.t_ms + self._clock_base_ms
+        self._clock_base_ms = 0
+        self.t_ms = 0
+
+    def _time(self, raw_ms: int) -> None:
+        if self._t_before_start is not None:
+            before, self._t_before_start = self._t_before_start, None
+            self._clock_base_ms = before if before > 0 and raw_ms >= before else 0
+        self.t_ms = max(self.t_ms, raw_ms - self._clock_base_ms)
 
     @property
     def mission_time_s(self) -> float:
@@ -91,10 +125,10 @@ class VehicleView:
             self.custom_mode = int(m.custom_mode)
             self.system_status = int(m.system_status)
         elif t == "ATTITUDE":
-            self.t_ms = max(self.t_ms, int(m.time_boot_ms))
+            self._time(int(m.time_boot_ms))
             self.tilt_rad = max(abs(m.roll), abs(m.pitch))
         elif t == "LOCAL_POSITION_NED":
-            self.t_ms = max(self.t_ms, int(m.time_boot_ms))
+            self._time(int(m.time_boot_ms))
             self.position_enu = (float(m.y), float(m.x), -float(m.z))
         elif t == "ACTUATOR_OUTPUT_STATUS":
             self.w2_normalised = tuple(float(v) for v in m.actuator[:4])
@@ -160,11 +194,13 @@ class GroundStation:
                                          mavlink.MAV_STATE_ACTIVE)
             self._next_hb = now + 1.0
 
-    def pump(self, timeout_s: float, until: Any = None) -> Any:
+    def pump(self, timeout_s: float, until: Any = None, interruptible: bool = True) -> Any:
         """Feed every message arriving within ``timeout_s`` into the view; return the first for which
         ``until(msg)`` is true (None when the time is up)."""
         deadline = time.monotonic() + timeout_s
         for _ in range(1_000_000):
+            if interruptible:
+                check_interrupted()
             now = time.monotonic()
             self._heartbeat_if_due(now)
             if now >= deadline:
@@ -196,7 +232,7 @@ class GroundStation:
                                  "HEARTBEAT)")
 
     def command(self, command: int, *params: float, timeout_s: float = COMMAND_TIMEOUT_S,
-                retries: int = COMMAND_RETRIES) -> int:
+                retries: int = COMMAND_RETRIES, interruptible: bool = True) -> int:
         """COMMAND_LONG until its COMMAND_ACK (re-sent with confirmation 1, 2, ...); returns MAV_RESULT."""
         v = self.view
         if v.system is None:
@@ -206,12 +242,12 @@ class GroundStation:
             self.conn.mav.command_long_send(v.system, v.component, command, confirmation, *p)
             m = self.pump(timeout_s, lambda m: m.get_type() == "COMMAND_ACK" and m.command == command
                           and m.get_srcSystem() == v.system
-                          and getattr(m, "target_system", 0) in (0, GCS_SYSTEM_ID))
+                          and getattr(m, "target_system", 0) in (0, GCS_SYSTEM_ID), interruptible)
             if m is None:
                 continue
             if m.result == mavlink.MAV_RESULT_IN_PROGRESS:
                 m = self.pump(5 * timeout_s, lambda m: m.get_type() == "COMMAND_ACK" and m.command == command
-                              and m.result != mavlink.MAV_RESULT_IN_PROGRESS)
+                              and m.result != mavlink.MAV_RESULT_IN_PROGRESS, interruptible)
                 if m is None:
                     continue
             return int(m.result)
@@ -222,10 +258,14 @@ class GroundStation:
         return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
 
     def start_mission(self) -> int:
-        return self.command(mavlink.MAV_CMD_MISSION_START, 0, 0)
+        r = self.command(mavlink.MAV_CMD_MISSION_START, 0, 0)
+        if r == mavlink.MAV_RESULT_ACCEPTED:
+            self.view.restart_clock()
+        return r
 
-    def disarm(self, force: bool = True) -> int:
-        return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_DISARM if force else 0)
+    def disarm(self, force: bool = True, interruptible: bool = True) -> int:
+        return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_DISARM if force else 0,
+                            interruptible=interruptible)
 
     def newest_text(self, since_wall: float) -> str | None:
         texts = [t for (w, _s, t) in self.view.statustexts if w >= since_wall]

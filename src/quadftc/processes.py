@@ -110,7 +110,9 @@ class Children:
         """logs/processes.json: each child's pid and command line (to reproduce a flight by hand, and for tests
         that check nothing is left running)."""
         entries = [{"name": c.name, "pid": c.pid, "argv": c.argv} for c in self.children]
-        (self.log_dir / "processes.json").write_text(json.dumps(entries, indent=2) + "\n")
+        tmp = self.log_dir / "processes.json.tmp"
+        tmp.write_text(json.dumps(entries, indent=2) + "\n")
+        os.replace(tmp, self.log_dir / "processes.json")  # readers never see half a file
 
     @property
     def pids(self) -> list[int]:

@@ -34,11 +34,12 @@ def _starter(tracker, tmp_path):
 
 
 def test_fly_connects_to_a_stack_started_by_hand(tracker, tmp_path):
-    gcs, comp = free_udp_port(), free_udp_port()
+    gcs, comp, listen = free_udp_port(), free_udp_port(), free_udp_port()
     rec_p, rec_c = tmp_path / "plant.csv", tmp_path / "companion.csv"
     start = _starter(tracker, tmp_path)
     plant = start("plant", ["sitl_plant", "--gcs", f"udpout:127.0.0.1:{gcs}", "--companion",
-                            f"udpout:127.0.0.1:{comp}", "--record", str(rec_p)])
+                            f"udpout:127.0.0.1:{comp}", "--gcs-listen", f"udpin:127.0.0.1:{listen}", "--record",
+                            str(rec_p)])
     companion = start("companion", ["companion", "--connect", f"udpin:127.0.0.1:{comp}", "--record", str(rec_c)])
     _wait_log(tmp_path / "companion.log", "event connected", companion, 30)
     argv = ["--duration", "10"]
@@ -53,6 +54,16 @@ def test_fly_connects_to_a_stack_started_by_hand(tracker, tmp_path):
     assert plant.poll() is None and companion.poll() is None
     assert not (out / "logs").exists()
     compare_with_simulate(out, argv)
+    # and again, on the plant's listening GCS port: the vehicle has flown once, its mission clock restarts at 0
+    out2 = tmp_path / "fly2"
+    r = tracker.quadftc(["fly", "--duration", "5", "--connect", f"udpout:127.0.0.1:{listen}", "--plant-record",
+                         str(rec_p), "--companion-record", str(rec_c), "--out", str(out2), "--no-plots"])
+    assert r.code == 0, r.stderr
+    s2 = json.loads((out2 / "summary.json").read_text())
+    # 5 s of the new mission's time, not the first flight's 10 (the plant's time stamps restarted at 0); the vehicle
+    # starts where the forced disarm left it, so this flight is not simulate's from rest
+    assert s2["flown_s"] == 5.0 and s2["final_row"].startswith("plant record row 1250")
+    assert s2["plant_record_rows"] > 1250
 
 
 def test_fly_connect_without_records_reports_the_telemetry_verdict(tracker, tmp_path):

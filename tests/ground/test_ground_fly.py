@@ -181,7 +181,7 @@ def _start_long_flight(tracker, out: Path) -> subprocess.Popen[str]:
     p = tracker.popen([sys.executable, "-m", "quadftc", "fly", "--duration", "600", "--wall-timeout", "600",
                        "--out", str(out), "--no-plots", "--no-progress"], out)
     _wait_for(lambda: ((out / "plant.csv").exists() and (out / "plant.csv").stat().st_size > 0) or
-              p.poll() is not None, 60, "the mission to start")
+              p.poll() is not None, 120, "the mission to start")
     assert p.poll() is None, p.communicate()[1]
     return p
 
@@ -194,7 +194,7 @@ def test_sigterm_mid_flight_stops_both_processes(tracker, tmp_path):
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=30)
     assert p.returncode == 143, err
-    assert "terminated (SIGTERM); the plant and companion were stopped" in err
+    assert "quadftc fly: interrupted (SIGTERM); the plant and companion were stopped" in err
     assert_children_gone(out, timeout_s=0.5)  # reaped before quadftc exited
 
 
@@ -204,6 +204,7 @@ def test_ctrl_c_mid_flight_stops_both_processes(tracker, tmp_path):
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=30)
     assert p.returncode == 130, err
+    assert "quadftc fly: interrupted (SIGINT); the plant and companion were stopped" in err
     assert_children_gone(out, timeout_s=0.5)
 
 
@@ -214,3 +215,15 @@ def test_children_die_with_a_killed_quadftc(tracker, tmp_path):
     p.kill()
     p.wait(10)
     assert_children_gone(out, timeout_s=10.0)
+
+
+def test_sigterm_while_the_daemons_start_stops_them_too(tracker, tmp_path):
+    out = tmp_path / "early"
+    p = tracker.popen([sys.executable, "-m", "quadftc", "fly", "--out", str(out), "--no-plots", "--no-progress"], out)
+    _wait_for(lambda: len(children_of(out)) == 2 if (out / "logs" / "processes.json").exists() else
+              p.poll() is not None, 60, "both daemons to be started")
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=30)
+    assert p.returncode == 143, err
+    assert_children_gone(out, timeout_s=0.5)
+    assert not (out / "summary.json").exists()
