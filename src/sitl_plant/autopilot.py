@@ -21,6 +21,7 @@ import numpy as np
 
 from quadrotor.airframe import load_airframe
 from quadrotor.geodetic import Home
+from quadrotor.wire import encode_hil, encode_standard_into
 from sitl_plant.commands import Commands
 from sitl_plant.failsafe import ACTION_NAMES, Failsafe
 from sitl_plant.fault import Fault
@@ -73,6 +74,15 @@ class PlantConfig:
     loss_action: int = LOSS_LAND
 
 
+def _warm_up_kernels(airframe: Any, timing: Timing, home: Home) -> None:
+    """Load (or compile) the numba kernels now, not in the first control period of a mission."""
+    scratch = Vehicle(airframe, timing=timing)
+    scratch.reset()
+    scratch.step(np.zeros(4))
+    encode_standard_into(np.zeros(12), np.empty(12))
+    encode_hil(np.zeros(12), home)
+
+
 class Autopilot:
     def __init__(self, cfg: PlantConfig) -> None:
         self.cfg = cfg
@@ -92,6 +102,7 @@ class Autopilot:
         self.params.set("COM_OBL_ACT", cfg.loss_action)
         self.vehicle = Vehicle(self.airframe, fault=self.params.fault(), timing=self.timing)
         self.vehicle.reset()
+        _warm_up_kernels(self.airframe, self.timing, self.home)
         self.hover_w2 = self.airframe.hover_w2
         self.tlog = Tlog(cfg.tlog) if cfg.tlog else None
         self.links: list[Link] = []
@@ -201,10 +212,17 @@ class Autopilot:
         for i, c in enumerate(chunks):
             self.broadcast(mav.MAVLink_statustext_message(severity, c, self._statustext_id, i))
 
-    def _send_state(self, now: float) -> None:
+    def _send_state(self, now: float, resend: bool = False) -> None:
         s, h = self.builders.fields()
         self.companion.send_raw(self.packer.datagram_from_fields(self.vehicle.t_us, s, h), frames=3)
-        self.counters.states_sent += 1
+        if resend:
+            self.counters.resends += 1
+        else:
+            self.counters.states_sent += 1
+            if not self.cfg.realtime:
+                # lockstep: the companion is late only from the moment it has a state to answer (a slow period
+                # on our side, e.g. the first one loading the compiled kernels, is not the companion's)
+                self._last_valid = now
         self._awaiting = True
         self._sent_at = now
 
@@ -447,7 +465,7 @@ class Autopilot:
         self._awaiting = False
         self._step(self._held, now)
         if self.stepping:
-            self._send_state(now)
+            self._send_state(time.monotonic())
 
     def _companion_lost(self, now: float) -> None:
         action = int(self.params["COM_OBL_ACT"])
@@ -457,7 +475,7 @@ class Autopilot:
         self._awaiting = False
         self._next_step_wall = now
         self.statustext(mav.MAV_SEVERITY_CRITICAL,
-                        f"failsafe: companion lost ({waited:.2f} s without actuator commands) at "
+                        f"failsafe: companion lost ({waited:.2f} s without an answer to the state) at "
                         f"t={self.vehicle.t_us * 1e-6:.3f}; action: {ACTION_NAMES[action]}")
         if action == LOSS_TERMINATE:
             self.terminated = True
@@ -523,9 +541,7 @@ class Autopilot:
                     self.overruns += 1
                     self._next_step_wall = now
             elif self._awaiting and now - self._sent_at >= self.cfg.resend_timeout_s:
-                self.counters.resends += 1
-                self.counters.states_sent -= 1
-                self._send_state(now)
+                self._send_state(now, resend=True)
         self.missions.poll(now)
         self._run_streams(now)
         for lk in self.links:
