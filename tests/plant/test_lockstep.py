@@ -310,3 +310,18 @@ def test_companion_loss_hold_keeps_last_command(start_plant, tmp_path):
     rows = read_record(rec)
     assert len(rows) > 600
     assert all(r["w2_cmd_1"] == u and r["w2_cmd_3"] == u for r in rows[500:])
+
+
+def test_lockstep_is_bit_identical_run_to_run(start_plant, tmp_path):
+    texts = []
+    for i in range(2):
+        rec = tmp_path / f"rec{i}.csv"
+        p = start_plant("--record", str(rec), "--fault-motor", "1", "--gamma", "0.2", "--fault-time", "1.0")
+        assert upload(p.gcs, hover_items()) == M.MAV_MISSION_ACCEPTED
+        arm_and_start(p.gcs)
+        fly(p.comp, 500)
+        force_disarm(p.gcs)
+        texts.append(rec.read_text())
+        assert p.stop() == 0
+    assert texts[0] == texts[1]
+    assert texts[0].count("\n") == 501
