@@ -210,3 +210,32 @@ def balanced_thrust_max(caps: np.ndarray, aft: np.ndarray) -> float:
     loop can never use up the motors' roll/pitch authority (near a dead motor that would flip the vehicle)."""
     s = 2.0 * min(caps[0], caps[2]) + 2.0 * min(caps[1], caps[3]) - aft[AP_THRUST_RESERVE]
     return aft[AP_B] * (s if s > 0.0 else 0.0)
+
+
+@dataclass(frozen=True)
+class RelaxedHover:
+    """Relaxed hover of Eq. (2) with motor 1 capped: w1^2 = w3^2 = c, w2^2 = w4^2 = w, F = m g (issue 8)."""
+
+    gamma: float
+    c: float
+    w: float
+    yaw_moment: float  # N m, 2 d (c - w)
+    steady_spin: float | None  # rad/s: yaw rate where the rotational drag balances the moment (None: none exists)
+
+
+def relaxed_hover(af: Airframe, gamma: float, cap: float | None = None) -> RelaxedHover:
+    """The relaxed-hover point for a cap (1 - gamma) [w^2]max (or ``cap``) and its steady spin.
+
+    The drag of Eq. (1) is -k_faz psi'^2 as printed (no sign: a negative spin is accelerated, no steady state for
+    the negative moment a weak motor 1 gives) or -k_faz psi' |psi'| (``drag: abs``: r = -sqrt(|M| / k_faz))."""
+    c = (1.0 - gamma) * af.w2_max if cap is None else cap
+    w = af.m * af.g / (2.0 * af.b) - c
+    moment = 2.0 * af.d * (c - w)
+    spin: float | None
+    if af.kfaz <= 0.0:
+        spin = None
+    elif af.drag == "abs":
+        spin = math.copysign(math.sqrt(abs(moment) / af.kfaz), moment)
+    else:
+        spin = math.sqrt(moment / af.kfaz) if moment > 0 else None
+    return RelaxedHover(gamma, c, w, moment, spin)

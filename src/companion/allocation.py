@@ -61,11 +61,13 @@ def allocate(u: np.ndarray, caps: np.ndarray, b: float, lb: float, d: float, out
     e13 = c[2] - c[0]
     e24 = c[3] - c[1]
     lam = 0.0
-    if not _feasible(0.0, 0.0, s, c):
+    if _upper(0.0, c[0], c[2]) + _upper(0.0, c[1], c[3]) < s:
+        # The reachable pair sums grow monotonically along lambda (e13, e24); at the smallest lambda that reaches
+        # s, |D13| + |D24| <= U13 + U24 = s holds too, so that point is feasible.
         lo, hi = 0.0, 1.0
         for _ in range(_BISECT):
             mid = 0.5 * (lo + hi)
-            if _feasible(mid * e13, mid * e24, s, c):
+            if _upper(mid * e13, c[0], c[2]) + _upper(mid * e24, c[1], c[3]) >= s:
                 hi = mid
             else:
                 lo = mid
