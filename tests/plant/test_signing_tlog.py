@@ -76,6 +76,6 @@ def test_tlog_both_directions_readable_by_mavlogdump(start_plant, tmp_path):
     stamps = []
     while (m := mlog.recv_match()) is not None:
         stamps.append(m._timestamp)
-    assert len(stamps) > 500
+    assert len(stamps) >= 400  # at least the 100 state triples and the 100 answers
     assert all(b >= a for a, b in itertools.pairwise(stamps))
     assert abs(stamps[-1] - time.time()) < 120
