@@ -341,11 +341,16 @@ class Subscriber:
             self.client.tls_set(ca_certs=str(ca))
         if username is not None:
             self.client.username_pw_set(username, password)
+        self.subscribed = threading.Event()
         self.client.on_connect = lambda c, u, f, rc, p=None: c.subscribe("quadftc/#", qos=1)
+        self.client.on_subscribe = lambda c, u, mid, rc, p=None: self.subscribed.set()
         self.client.on_message = self._on_message
         self.client.reconnect_delay_set(0.05, 0.5)
         self.client.connect("127.0.0.1", port, keepalive=5)
         self.client.loop_start()
+        if not self.subscribed.wait(10.0):  # so no event published after this returns can be missed
+            self.close()
+            raise AssertionError(f"the test's MQTT subscriber could not subscribe on port {port} within 10 s")
 
     def _on_message(self, client: Any, userdata: Any, msg: Any) -> None:
         with self.lock:

@@ -187,7 +187,9 @@ def test_tls_and_a_password_protected_broker(procs):
     try:
         tel = sub.wait(lambda: sub.of("/telemetry"), 20.0, "telemetry over TLS")
         assert set(tel[0][1]) >= TELEMETRY_KEYS
-        assert sub.events("mission_downloaded")
+        sub.publish("quadftc/1/cmd", b'{"cmd":"clear_fault","id":"tls"}')  # commands come in over TLS too
+        done = sub.wait(lambda: sub.events("fault_cleared"), 10.0, "fault_cleared over TLS")
+        assert done[0]["id"] == "tls" and done[0]["params"] == {"SIM_FAULT_MOT": 0.0}
     finally:
         f.gcs.close()
         sub.close()
