@@ -37,17 +37,35 @@ services:
       companion
       --connect udpin:0.0.0.0:14540
       --controller ${CONTROLLER:-cismc}
+      --airframe ${AIRFRAME:-paper}
       --mqtt mqtt://broker:1883
+      --record /flights/${FLIGHT:-flight}/records/companion.csv
       ${COMPANION_ARGS:-}
+    volumes:
+      - ${FLIGHTS:-flights}:/flights
     depends_on:
       - broker
 
   ground:
     <<: *quadftc
+    # The scenario flags are the ones the plant and companion were started with: they go into summary.json, and
+    # the verdict is judged from the two daemons' full-rate records in the shared volume (exact, as simulate's).
+    # The records sit in records/ of the flight directory: `fly` clears plant.csv, companion.csv and plant.tlog
+    # of --out when it starts, which here may be after the plant has opened them.
     command: >-
       quadftc fly
       --connect udpin:0.0.0.0:14550
+      --controller ${CONTROLLER:-cismc}
+      --airframe ${AIRFRAME:-paper}
+      --fault-motor ${FAULT_MOTOR:-1}
+      --gamma ${GAMMA:-0.15}
+      --fault-time ${FAULT_TIME:-10}
+      --${CLOCK:-lockstep}
+      --heartbeat-timeout 60
+      --plant-record /flights/${FLIGHT:-flight}/records/plant.csv
+      --companion-record /flights/${FLIGHT:-flight}/records/companion.csv
       --out /flights/${FLIGHT:-flight}
+      --no-progress
       ${GROUND_ARGS:-}
     volumes:
       # A named volume by default; FLIGHTS=./flights (a path) bind-mounts a host folder instead.
@@ -55,16 +73,25 @@ services:
 
   plant:
     <<: *quadftc
-    command: >-
-      sitl_plant
-      --gcs udpout:ground:14550
-      --companion udpout:companion:14540
-      --airframe ${AIRFRAME:-paper}
-      --fault-motor ${FAULT_MOTOR:-1}
-      --gamma ${GAMMA:-0.15}
-      --fault-time ${FAULT_TIME:-10}
-      --${CLOCK:-lockstep}
-      ${PLANT_ARGS:-}
+    # sh only to create the folder the plant's record and tlog go into; exec leaves sitl_plant in charge.
+    command:
+      - sh
+      - -c
+      - >-
+        mkdir -p /flights/${FLIGHT:-flight}/records &&
+        exec sitl_plant
+        --gcs udpout:ground:14550
+        --companion udpout:companion:14540
+        --airframe ${AIRFRAME:-paper}
+        --fault-motor ${FAULT_MOTOR:-1}
+        --gamma ${GAMMA:-0.15}
+        --fault-time ${FAULT_TIME:-10}
+        --${CLOCK:-lockstep}
+        --record /flights/${FLIGHT:-flight}/records/plant.csv
+        --tlog /flights/${FLIGHT:-flight}/records/plant.tlog
+        ${PLANT_ARGS:-}
+    volumes:
+      - ${FLIGHTS:-flights}:/flights
     # Started last: the names it sends to must resolve, and both peers must be listening.
     depends_on:
       - companion

@@ -5,13 +5,11 @@ is stopped again at the end of the session, and nothing of it may be left runnin
 scripts/build-images (stand-in base images, wheelhouse, quadftc:local). ``docker_resources`` gives each test a
 label for what it creates and removes all of it afterwards, passed or failed.
 
-The compose flight (marker ``compose_flight``) is kept out of the default run until the lead switches it on:
-run it with ``-m compose_flight`` or ``QUADFTC_COMPOSE_FLIGHT=1``.
+The flights through compose have the marker ``compose_flight`` (``-m "not compose_flight"`` leaves them out).
 """
 
 from __future__ import annotations
 
-import os
 import subprocess
 from collections.abc import Iterator
 
@@ -23,21 +21,8 @@ BUILD_TIMEOUT_S = 1200.0  # two debootstraps, the wheelhouse and the project ima
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    config.addinivalue_line("markers", "compose_flight: a full flight through docker compose (plant, companion, "
-                                       "ground, broker); deselected unless -m compose_flight or "
-                                       "QUADFTC_COMPOSE_FLIGHT=1")
-
-
-def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    wanted = os.environ.get("QUADFTC_COMPOSE_FLIGHT") == "1" or "compose_flight" in (config.option.markexpr or "")
-    if wanted:
-        return
-    kept, dropped = [], []
-    for item in items:
-        (dropped if item.get_closest_marker("compose_flight") else kept).append(item)
-    if dropped:
-        config.hook.pytest_deselected(items=dropped)
-        items[:] = kept
+    config.addinivalue_line("markers", "compose_flight: flies the stack through docker compose (plant, companion, "
+                                       "ground, broker), with faults injected; about 30-40 s each")
 
 
 # A session fixture whose setup failed is set up again for every test that asks for it: remember the failure,

@@ -6,8 +6,15 @@ in-process simulation of the same configuration (DESIGN.md: a lockstep flight an
 the companion's MQTT telemetry is seen on the broker through its published loopback port, and `down --volumes`
 leaves no container, network or volume of the project.
 
-The flight itself has the marker ``compose_flight`` and is deselected by default (tests/docker/conftest.py) until
-``quadftc fly`` exists; run it with ``-m compose_flight`` or ``QUADFTC_COMPOSE_FLIGHT=1``.
+Faults injected mid-flight (lockstep, so a flight the fault does not touch is the clean flight to the bit):
+- the broker stopped and started: the flight is the clean one, and telemetry comes back;
+- the companion stopped: the plant's companion-loss failsafe (COM_OF_LOSS_T, 1 s) ends the flight, the plant's
+  STATUSTEXT is in its .tlog and the ground's summary names it;
+- the companion restarted: the new companion reports the vehicle again on MQTT; the flight ends by the failsafe
+  (a restart outlasts the 1 s loss timeout; answers after a failsafe are ignored until the next mission, as
+  sitl_plant/failsafe.py documents), or completes if the restart was quicker than that.
+
+Every test flying the stack has the marker ``compose_flight`` (deselect with ``-m "not compose_flight"``).
 """
 
 from __future__ import annotations
@@ -36,6 +43,9 @@ from docker_harness import (
 
 pytestmark = pytest.mark.docker
 
+# The lockstep flight and `simulate` differ by MAVLink's float32 rounding of the motor command (docs/ground.md);
+# measured here: 7e-10 m of RMS error. Anything beyond a micrometre is a different trajectory.
+RMS_AGREEMENT_M = 1e-6
 FLIGHT_TIMEOUT_S = 600.0  # a 60 s mission in lockstep through three containers takes far less; this is a bound
 SCENARIO = {"CONTROLLER": "cismc", "FAULT_MOTOR": "1", "GAMMA": "0.15", "FAULT_TIME": "10", "AIRFRAME": "paper",
             "CLOCK": "lockstep", "FLIGHT": "flight"}
@@ -84,9 +94,10 @@ def compose(docker_images: None) -> Iterator[ComposeProject]:
     assert not left, f"compose down left: {left}"
 
 
-def _in_process_summary(tmp: Path) -> dict:
+@pytest.fixture(scope="module")
+def in_process(tmp_path_factory: pytest.TempPathFactory) -> dict:
     """The same scenario through the in-process loop (quadftc simulate): the verdict the flight must give."""
-    out = tmp / "in-process"
+    out = tmp_path_factory.mktemp("in-process")
     env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
     proc = run([sys.executable, "-m", "quadftc", "simulate", "--controller", SCENARIO["CONTROLLER"],
                 "--fault-motor", SCENARIO["FAULT_MOTOR"], "--gamma", SCENARIO["GAMMA"],
@@ -108,8 +119,26 @@ def _copy_flight_dir(project: ComposeProject, dest: Path) -> Path:
     return dest / SCENARIO["FLIGHT"]
 
 
+def _tlog_heartbeats(path: Path) -> int:
+    """HEARTBEATs from the vehicle in a .tlog, read by pymavlink's own log reader (bounded by the file)."""
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(path))
+    count = 0
+    try:
+        for _ in range(2_000_000):
+            msg = log.recv_match(type="HEARTBEAT")
+            if msg is None:
+                break
+            count += msg.get_srcSystem() == 1
+    finally:
+        log.close()
+    return count
+
+
 @pytest.mark.compose_flight
-def test_compose_flight_completes_reports_and_cleans_up(compose: ComposeProject, tmp_path: Path) -> None:
+def test_compose_flight_completes_reports_and_cleans_up(compose: ComposeProject, tmp_path: Path,
+                                                        in_process: dict) -> None:
     compose("up", "-d", "--no-build", "broker", timeout=120)
     telemetry = MqttRecorder(compose.mqtt_port, "quadftc/#")
     telemetry.connect(timeout_s=30)
@@ -125,20 +154,21 @@ def test_compose_flight_completes_reports_and_cleans_up(compose: ComposeProject,
     flight = _copy_flight_dir(compose, tmp_path)
     summary = json.loads((flight / "summary.json").read_text())
     assert up.returncode == (0 if summary["completed"] else 1), (up.returncode, summary["completed"])
-    assert list(flight.glob("*.tlog")), f"no .tlog in the flight directory: {sorted(p.name for p in flight.iterdir())}"
-    assert list(flight.glob("*.csv")), "no CSV of the sampled states in the flight directory"
+    names = sorted(str(p.relative_to(flight)) for p in flight.rglob("*"))
+    assert "flight.csv" in names and "records/plant.tlog" in names, names
+    assert _tlog_heartbeats(flight / "records" / "plant.tlog") > 0
 
-    expected = _in_process_summary(tmp_path)
+    expected = in_process
     assert summary["completed"] == expected["completed"]
     assert summary["fault"] == expected["fault"]
-    # Same configuration, same trajectory (lockstep): the tracking error agrees to well within a millimetre.
-    assert summary["rms_position_error_m"] == pytest.approx(expected["rms_position_error_m"], abs=1e-3)
+    assert summary["rms_position_error_m"] == pytest.approx(expected["rms_position_error_m"], abs=RMS_AGREEMENT_M)
 
     topics = {topic for topic, _ in telemetry.messages}
     assert "quadftc/1/telemetry" in topics, f"no telemetry on the broker; topics seen: {sorted(topics)}"
     sample = next(json.loads(p) for t, p in telemetry.messages if t == "quadftc/1/telemetry")
     assert isinstance(sample, dict) and sample, sample
-    print(f"compose flight: exit {up.returncode}, {flight_wall_s:.1f} s wall, "
+    print(f"compose flight: exit {up.returncode}, {flight_wall_s:.1f} s wall, rms {summary['rms_position_error_m']!r}"
+          f" vs in-process {expected['rms_position_error_m']!r}, "
           f"{sum(t == 'quadftc/1/telemetry' for t, _ in telemetry.messages)} telemetry messages")
 
 
@@ -160,3 +190,119 @@ def test_compose_services_find_each_other_and_down_removes_everything(compose: C
                                    f"{compose('logs', '--no-color', check=False).stdout[-3000:]}")
     assert connected.get("system") == 1 and connected.get("vehicle_type") == 2  # MAV_TYPE_QUADROTOR
     assert compose.leftovers(), "the project made no resources at all"
+
+
+# ------------------------------------------------------------------------------------------------- faults
+def _start_stack(compose: ComposeProject) -> MqttRecorder:
+    """Broker first and a host subscriber on it, then the rest detached (a stopped broker or companion must not
+    end the run as `up --exit-code-from` would)."""
+    compose("up", "-d", "--no-build", "broker", timeout=120)
+    rec = MqttRecorder(compose.mqtt_port, "quadftc/#")
+    rec.connect(timeout_s=30)
+    compose("up", "-d", "--no-build", timeout=180)
+    return rec
+
+
+def _wait_mission_time(compose: ComposeProject, rec: MqttRecorder, t_s: float) -> None:
+    got = rec.wait_for("quadftc/1/telemetry", lambda p: isinstance(p, dict) and (p.get("t") or 0) > t_s,
+                       timeout_s=120)
+    assert got is not None, (f"no telemetry past mission time {t_s} s:\n"
+                             f"{compose('logs', '--no-color', check=False).stdout[-3000:]}")
+
+
+def _ground_exit(compose: ComposeProject) -> int:
+    out = docker("wait", compose.container("ground"), timeout=FLIGHT_TIMEOUT_S).stdout.strip()
+    return int(out)
+
+
+def _statustexts(path: Path) -> list[str]:
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(path))
+    texts = []
+    try:
+        for _ in range(2_000_000):
+            msg = log.recv_match(type="STATUSTEXT")
+            if msg is None:
+                break
+            if msg.get_srcSystem() == 1:
+                texts.append(msg.text)
+    finally:
+        log.close()
+    return texts
+
+
+def _connected_events(rec: MqttRecorder) -> int:
+    return sum(1 for p in rec.json_payloads("quadftc/1/events") if isinstance(p, dict) and p.get("event") ==
+               "connected")
+
+
+@pytest.mark.compose_flight
+def test_broker_stopped_and_started_mid_flight_leaves_the_flight_unchanged(compose: ComposeProject,
+                                                                          tmp_path: Path, in_process: dict) -> None:
+    rec = _start_stack(compose)
+    try:
+        _wait_mission_time(compose, rec, 3.0)
+        docker("stop", "-t", "2", compose.container("broker"), timeout=60)
+        stopped_at = len(rec.messages)
+        docker("start", compose.container("broker"), timeout=60)
+        code = _ground_exit(compose)
+        # The companion reconnects with backoff (at most 5 s); its telemetry comes back on the same broker.
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and len(rec.messages) <= stopped_at:
+            rec.arrived.wait(0.2)
+            rec.arrived.clear()
+        back = len(rec.messages) > stopped_at
+    finally:
+        rec.close()
+    summary = json.loads((_copy_flight_dir(compose, tmp_path) / "summary.json").read_text())
+    assert code == 0 and summary["completed"], (code, summary.get("end"))
+    assert summary["rms_position_error_m"] == pytest.approx(in_process["rms_position_error_m"], abs=RMS_AGREEMENT_M)
+    assert back, "no MQTT message from the companion after the broker came back"
+
+
+@pytest.mark.compose_flight
+def test_companion_stopped_mid_flight_triggers_the_plants_failsafe(compose: ComposeProject, tmp_path: Path) -> None:
+    rec = _start_stack(compose)
+    try:
+        _wait_mission_time(compose, rec, 3.0)
+        docker("stop", "-t", "5", compose.container("companion"), timeout=60)
+        code = _ground_exit(compose)
+    finally:
+        rec.close()
+    flight = _copy_flight_dir(compose, tmp_path)
+    summary = json.loads((flight / "summary.json").read_text())
+    texts = _statustexts(flight / "records" / "plant.tlog")
+    assert any(t.startswith("failsafe: companion lost") for t in texts), texts
+    assert not summary["completed"]
+    assert "failsafe" in (summary.get("end") or ""), summary.get("end")
+    assert code != 0, "a flight ended by a failsafe must not report success"
+
+
+@pytest.mark.compose_flight
+def test_companion_restarted_mid_flight_reconnects(compose: ComposeProject, tmp_path: Path,
+                                                   in_process: dict) -> None:
+    rec = _start_stack(compose)
+    try:
+        _wait_mission_time(compose, rec, 3.0)
+        before = _connected_events(rec)
+        docker("restart", "-t", "5", compose.container("companion"), timeout=60)
+        code = _ground_exit(compose)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and _connected_events(rec) <= before:
+            rec.arrived.wait(0.2)
+            rec.arrived.clear()
+        after = _connected_events(rec)
+    finally:
+        rec.close()
+    assert before >= 1 and after > before, "the restarted companion did not report the vehicle on MQTT"
+    flight = _copy_flight_dir(compose, tmp_path)
+    summary = json.loads((flight / "summary.json").read_text())
+    texts = _statustexts(flight / "records" / "plant.tlog")
+    if any(t.startswith("failsafe: companion lost") for t in texts):
+        assert not summary["completed"] and "failsafe" in (summary.get("end") or ""), summary.get("end")
+        assert code != 0
+    else:  # the restart beat COM_OF_LOSS_T: the flight went on, and in lockstep it is the clean flight
+        assert code == 0 and summary["completed"], (code, summary.get("end"))
+        assert summary["rms_position_error_m"] == pytest.approx(in_process["rms_position_error_m"],
+                                                                abs=RMS_AGREEMENT_M)
