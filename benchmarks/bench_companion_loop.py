@@ -11,6 +11,8 @@
    (compute per step inside the daemon, answers later than one period) come from its ``--stats`` file.
 3. With ``--mqtt``: a Mosquitto on a free port, the companion publishing telemetry (20 Hz asked), a subscriber
    counting what arrives during the flight.
+4. With ``--outage S``: two real-time flights of S seconds with MQTT, one with the broker killed at S/3 and
+   restarted at 2S/3; the companion's missed deadlines and latencies of both, side by side.
 """
 
 from __future__ import annotations
@@ -112,6 +114,39 @@ def through_processes(sim_time: float, source: str, use_mqtt: bool) -> dict[str,
             procs.close()
 
 
+def broker_outage_in_real_time(sim_time: float) -> dict[str, object]:
+    """A real-time flight (deadlines are real there) with MQTT; the broker is killed at 1/3 of the flight and
+    restarted at 2/3. Returns the companion's loop statistics for it and for the same flight with no outage."""
+    from companion_stack import Processes, free_tcp_port, start_flight
+
+    out: dict[str, object] = {}
+    for label, outage in (("no_outage", False), ("broker_killed_and_restarted", True)):
+        with tempfile.TemporaryDirectory() as tmp:
+            procs = Processes(Path(tmp))
+            try:
+                port = free_tcp_port()
+                broker = procs.mosquitto(port)
+                f = start_flight(procs, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}"),
+                                 plant_args=("--realtime",))
+                try:
+                    f.start_mission()
+                    f.fly_until(sim_time / 3, timeout=sim_time * 3)
+                    if outage:
+                        broker.kill()
+                    f.fly_until(2 * sim_time / 3, timeout=sim_time * 3)
+                    if outage:
+                        procs.mosquitto(port)
+                    f.fly_until(sim_time, timeout=sim_time * 3)
+                    f.finish()
+                finally:
+                    f.gcs.close()
+                stats = json.loads(f.stats_path.read_text())
+                out[label] = {"loop": stats["loop"], "mqtt": stats["mqtt"]}
+            finally:
+                procs.close()
+    return out
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sim-time", type=float, default=42.0, help="mission seconds to fly through the processes [42]")
@@ -119,10 +154,15 @@ def main() -> int:
     p.add_argument("--controller", default="cismc", choices=("cismc", "pid"))
     p.add_argument("--state-source", default="standard", choices=("standard", "hil"))
     p.add_argument("--mqtt", action="store_true", help="also measure the telemetry rate through a Mosquitto")
+    p.add_argument("--outage", type=float, default=0.0, metavar="S",
+                   help="also fly S seconds in real time twice, with and without a broker outage, and compare the "
+                        "missed deadlines [off]")
     a = p.parse_args()
-    report = {"in_process": in_process(a.controller, a.steps),
-              "lockstep_two_processes": through_processes(a.sim_time, a.state_source, a.mqtt),
-              "cpus": os.cpu_count(), "load_average": os.getloadavg()}
+    report: dict[str, object] = {"in_process": in_process(a.controller, a.steps),
+                                 "lockstep_two_processes": through_processes(a.sim_time, a.state_source, a.mqtt)}
+    if a.outage > 0:
+        report["real_time_broker_outage"] = broker_outage_in_real_time(a.outage)
+    report.update({"cpus": os.cpu_count(), "load_average": os.getloadavg()})
     print(json.dumps(report, indent=2))
     return 0
 
