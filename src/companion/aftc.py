@@ -208,7 +208,12 @@ def aftc_report(ast: np.ndarray, w2_max: float, source: str) -> dict[str, object
 def balanced_thrust_max(caps: np.ndarray, aft: np.ndarray) -> float:
     """The largest thrust with roll and pitch balanced (w1 = w3, w2 = w4) less a reserve, so that the altitude
     loop can never use up the motors' roll/pitch authority (near a dead motor that would flip the vehicle)."""
-    s = 2.0 * min(caps[0], caps[2]) + 2.0 * min(caps[1], caps[3]) - aft[AP_THRUST_RESERVE]
+    s_bal = 2.0 * min(caps[0], caps[2]) + 2.0 * min(caps[1], caps[3])
+    s = s_bal - aft[AP_THRUST_RESERVE]
+    # Never reserve so much that hover itself is cut off: keep at least 1 % over the hover thrust if it exists.
+    s_hover = min(s_bal, 1.01 * 4.0 * aft[AP_HOVER_W2])
+    if s < s_hover:
+        s = s_hover
     return aft[AP_B] * (s if s > 0.0 else 0.0)
 
 

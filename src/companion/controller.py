@@ -32,6 +32,7 @@ from companion.aftc import (
     S_ALLOC_FLAGS,
     S_CAPS,
     S_MODE,
+    S_MOTOR,
     S_TPSI_ACH,
     AftcConfig,
     aftc_report,
@@ -340,6 +341,15 @@ class Controller:
     def esc_period_us(self) -> int:
         """The ESC telemetry period the in-process paths sample at (0: none)."""
         return int(self.aft[AP_ESC_PERIOD])
+
+    @property
+    def aftc_status(self) -> tuple[int, int]:
+        """(detected motor 1-4 or 0, mode 0 passive / 1 reallocated / 2 relaxed yaw): cheap to poll every period,
+        so a daemon can announce a change (MQTT event, STATUSTEXT) with :attr:`aftc_report`'s details."""
+        if self.law != LAW_AFTC:
+            return 0, 0
+        ast = self.state[C_AFTC:C_AFTC + N_ASTATE]
+        return int(ast[S_MOTOR]), int(ast[S_MODE])
 
     @property
     def aftc_report(self) -> dict[str, object] | None:
