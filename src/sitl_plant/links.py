@@ -80,8 +80,7 @@ class Link:
         self.target: Address | None = None
         try:
             if self.mode == "udpin":
-                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-                self.sock.bind((host, port))
+                self.sock.bind((host, port))  # no SO_REUSEADDR: a port already taken is an error, not a silent share
             else:
                 self.target = (socket.gethostbyname(host), port)
                 self.sock.bind(("0.0.0.0" if self.target[0] != "127.0.0.1" else "127.0.0.1", 0))

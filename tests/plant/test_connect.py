@@ -4,6 +4,7 @@ stream rates, two ground stations at once, clean shutdown."""
 from __future__ import annotations
 
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -197,6 +198,20 @@ def test_cli_bad_value_exit_code_from_the_module():
                        capture_output=True, text=True, timeout=60, env=plant_env(), cwd=REPO)
     assert r.returncode == 2
     assert r.stderr.strip() == "sitl_plant: error: --gamma -0.1 is out of range; allowed [0, 1]"
+
+
+def test_listen_port_in_use_is_a_one_line_error():
+    busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    busy.bind(("127.0.0.1", 0))
+    try:
+        url = f"udpin:127.0.0.1:{busy.getsockname()[1]}"
+        r = subprocess.run([sys.executable, "-m", "sitl_plant", "--gcs-listen", url], capture_output=True, text=True,
+                           timeout=60, env=plant_env(), cwd=REPO)
+    finally:
+        busy.close()
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and url in lines[0] and "in use" in lines[0], r.stderr
 
 
 def test_cli_help():
