@@ -378,6 +378,8 @@ class FlightRunner:
             extra["companion_clip_counts"] = stats.get("clip_counts")  # every update, the overrun included
             extra["companion_loop"] = stats.get("loop")
             extra["companion_link"] = stats.get("link")
+            if stats.get("aftc") is not None:  # simulate's "aftc" report, when the companion writes it
+                extra["aftc"] = stats["aftc"]
         if self.plant_crash:
             extra["plant_crash_report"] = self.plant_crash
         if self.experiment_end:
