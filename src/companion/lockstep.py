@@ -11,16 +11,19 @@ For each state (mission time t_us) the companion answers ``HIL_ACTUATOR_CONTROLS
 
 from __future__ import annotations
 
+import logging
 import time
 
 import numpy as np
 
 from companion.bumpless import bumpless_switch
-from companion.controller import O_W2, Controller
+from companion.controller import C_USAT, C_W2, O_W2, Controller
 from companion.mav import FLYING_MODE
 from companion.record import FlightRecord
 from companion.state_input import MeasuredState
 from companion.stats import LoopStats
+
+log = logging.getLogger(__name__)
 
 N_CONTROLS = 16
 ZERO_CONTROLS = (0.0,) * N_CONTROLS
@@ -75,9 +78,17 @@ class LockstepResponder:
         ctl = self.controller
         if self._pending is not None:
             new, self._pending = self._pending, None
-            if ctl.state.any():
-                bumpless_switch(ctl, new, state.t, state.xm)
-            self.switch_log.append({"t_us": state.t_us, "from": ctl.config.law, "to": new.config.law})
+            bumpless = bool(ctl.state.any())
+            if bumpless:
+                try:
+                    bumpless_switch(ctl, new, state.t, state.xm)
+                except (ArithmeticError, ValueError):  # e.g. a diverged state: take over the output stage only
+                    log.exception("bumpless transfer failed; the new law starts from the filter state alone")
+                    new.state[:] = 0.0
+                    new.state[C_USAT:C_W2 + 4] = ctl.state[C_USAT:C_W2 + 4]
+                    bumpless = False
+            self.switch_log.append({"t_us": state.t_us, "from": ctl.config.law, "to": new.config.law,
+                                    "bumpless": bumpless})
             self.controller = ctl = new
         esc, self.esc_pending = self.esc_pending, None
         if esc is not None and getattr(ctl, "esc_period_us", 0) > 0:  # only laws that read the ESCs take it

@@ -157,7 +157,10 @@ class MqttBridge:
             self.stats.commands_received += 1
             payload = message.payload
             data = payload if isinstance(payload, bytes) else str(payload).encode()
-            self.on_command(data)
+            try:
+                self.on_command(data)
+            except Exception:  # a command that trips the handler must not take the broker link down
+                log.exception("MQTT command %r could not be handled", data[:200])
 
     async def _send(self, client: aiomqtt.Client) -> None:
         while True:
