@@ -45,7 +45,9 @@ USER quadftc
 WORKDIR /flights
 # Compile the numba kernels once, here, into NUMBA_CACHE_DIR: otherwise every container compiles them at start
 # (about 15 s of CPU each; plant and companion starting together on two cores take twice that).
-RUN quadftc simulate --duration 2 --no-plots --out /tmp/warm-up >/dev/null && rm -rf /tmp/warm-up
+# The cache stays writable by any uid: numba refuses to decorate a function whose cache folder it cannot write.
+RUN quadftc simulate --duration 2 --no-plots --out /tmp/warm-up >/dev/null && rm -rf /tmp/warm-up \
+    && chmod -R a+rwX "$NUMBA_CACHE_DIR" "$MPLCONFIGDIR"
 
 # 14540: plant -> companion (offboard link), 14550: plant -> ground station. UDP, as in PX4 SITL.
 EXPOSE 14540/udp 14550/udp

@@ -16,6 +16,9 @@ x-quadftc: &quadftc
   build:
     context: ..
     dockerfile: docker/Dockerfile
+  # The image's user (uid 1000) by default; QUADFTC_USER="$(id -u):$(id -g)" writes a bind-mounted FLIGHTS
+  # folder as you.
+  user: ${QUADFTC_USER:-quadftc}
   # tini as PID 1: SIGTERM from `docker compose stop/down` reaches the daemon, which then closes cleanly.
   init: true
   environment:
