@@ -241,3 +241,26 @@ def test_sweep_reports_detection_per_gamma():
     assert res["aftc"][0]["detected"] is None
     assert res["aftc"][1]["detected"]["motor"] == 1
     assert abs(res["aftc"][1]["detected"]["gamma_estimate"] - 0.9) < 0.01
+
+
+@pytest.mark.processes
+def test_fly_through_the_stack_equals_simulate(tmp_path):
+    # sitl_plant + companion as processes, lockstep: the ESC telemetry crosses MAVLink (ESC_TELEMETRY_1_TO_4 at the
+    # rate the companion asks for) and the flight is simulate's to the bit, detection and relaxed yaw included.
+    from quadftc.cli import build_parser
+    from quadftc.flight_data import FlightData
+    from quadftc.scenario import scenario_from_args
+
+    argv = ["--controller", "aftc", "--airframe", "physical", "--gamma", "0.9", "--duration", "12"]
+    out = tmp_path / "fly"
+    r = subprocess.run([sys.executable, "-m", "quadftc", "fly", *argv, "--out", str(out), "--no-plots",
+                        "--no-progress", "--wall-timeout", "100"], capture_output=True, text=True, timeout=150,
+                       cwd=ROOT, env={"PYTHONPATH": str(ROOT / "src")})
+    assert r.returncode == 0, r.stderr[-2000:]
+    ref = simulate(scenario_from_args(build_parser().parse_args(["simulate", *argv])))
+    assert ref.summary["aftc"]["detected"]["motor"] == 1 and ref.summary["aftc"]["mode"] == "relaxed-yaw"
+    a, b = ref.data.table(), FlightData.load_csv(out / "flight.csv").table()
+    assert a.shape == b.shape
+    assert ((a == b) | (np.isnan(a) & np.isnan(b))).all()
+    spin = b[b[:, 0] > 11.5, 6]  # psi rate column of x (t, then the 12 states)
+    assert spin.max() < -5.0  # it gave yaw up: spinning
