@@ -40,7 +40,13 @@ def read_record(path: Path) -> list[dict[str, float]]:
         r = csv.reader(f)
         header = next(r)
         assert ",".join(header) == HEADER
-        return [{k: (int(v) if k == "t_us" else float(v)) for k, v in zip(header, row, strict=True)} for row in r]
+        rows = [{k: (int(v) if k == "t_us" else float(v)) for k, v in zip(header, row, strict=True)} for row in r]
+    # A closing row (the state after the last period, no command) may follow the periods; it is not a period.
+    if rows and math.isnan(rows[-1]["w2_cmd_1"]):
+        end = rows.pop()
+        assert not rows or end["t_us"] == rows[-1]["t_us"] + 4000
+    assert not any(math.isnan(r["w2_cmd_1"]) for r in rows)
+    return rows
 
 
 def state_of(row: dict[str, float]) -> np.ndarray:
@@ -324,4 +330,4 @@ def test_lockstep_is_bit_identical_run_to_run(start_plant, tmp_path):
         texts.append(rec.read_text())
         assert p.stop() == 0
     assert texts[0] == texts[1]
-    assert texts[0].count("\n") == 501
+    assert len(read_record(tmp_path / "rec0.csv")) == 500
