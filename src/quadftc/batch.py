@@ -34,7 +34,7 @@ from quadrotor.esc import esc_sample_into
 from quadrotor.jit import parallel_kernel, prange
 from quadrotor.mixer import inverse_mixer_matrix, mixer_matrix
 from quadrotor.model import N_STATE, model_params
-from quadrotor.wire import measure_standard_into
+from quadrotor.wire import measure_standard_into, motor_command_into
 from sitl_plant.physics import S_CRASH, advance
 
 
@@ -53,6 +53,7 @@ def fly_batch(faults: np.ndarray, law: int, n_steps: int, period_us: float, n_su
         cst = np.zeros(N_CSTATE)
         out = np.zeros(N_OUT)
         w2cmd = np.zeros(4)
+        w2wire = np.zeros(4)
         w2a = np.zeros(4)
         w2c = np.zeros(4)
         k = np.zeros((6, N_STATE))
@@ -73,7 +74,8 @@ def fly_batch(faults: np.ndarray, law: int, n_steps: int, period_us: float, n_su
                 xrow[j] = x[j]
             for j in range(4):
                 w2cmd[j] = out[O_W2 + j]
-            advance(x, w2cmd, step * period_us, period_us, n_sub, p, mix, w2_max, fault, crit, status, w2a, w2c, k)
+            motor_command_into(w2cmd, w2_max, w2wire)
+            advance(x, w2wire, step * period_us, period_us, n_sub, p, mix, w2_max, fault, crit, status, w2a, w2c, k)
             verdict_row(a, t, xrow, out[O_REF:O_REF + 10], out[O_UCMD:O_UCMD + 4], w2cmd, w2c, lim, crit)
             steps = step + 1
             if a[A_CRASH] != 0.0 or status[S_CRASH] != 0.0:

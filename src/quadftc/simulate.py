@@ -14,7 +14,7 @@ from quadftc.flight_data import FlightData
 from quadftc.scenario import Scenario
 from quadftc.verdict import A_CRASH, new_accumulator, verdict_end, verdict_fields, verdict_row
 from quadrotor.esc import esc_sample_into
-from quadrotor.wire import measure, measure_standard_into
+from quadrotor.wire import measure, measure_standard_into, motor_command_into
 from sitl_plant.physics import Vehicle
 
 
@@ -71,6 +71,7 @@ def simulate(scenario: Scenario, record: bool = True) -> FlightResult:
     acc = new_accumulator()
     xm = np.empty(12)
     scratch = np.empty(12)
+    w2_wire = np.empty(4)
     standard = scenario.state_source == "standard"
     period_us = scenario.timing.period_us
     esc_period_us = ctrl.esc_period_us
@@ -92,7 +93,8 @@ def simulate(scenario: Scenario, record: bool = True) -> FlightResult:
         data.t[k] = t
         data.x[k] = vehicle.x
         w2_cmd = out[O_W2:O_W2 + 4].copy()
-        vehicle.step(w2_cmd)
+        motor_command_into(w2_cmd, af.w2_max, w2_wire)
+        vehicle.step(w2_wire)
         data.ref[k] = out[O_REF:O_REF + 10]
         data.u_cmd[k] = out[O_UCMD:O_UCMD + 4]
         data.u_sat[k] = out[O_USAT:O_USAT + 4]

@@ -132,3 +132,14 @@ def measure(x: np.ndarray, source: str, home: Home) -> np.ndarray:
             return x.copy()
         return decode_hil(encode_hil(x, home), home)
     raise ValueError(f"state source {source!r} is not known; allowed: {', '.join(STATE_SOURCES)}")
+
+
+@kernel
+def motor_command_into(w2_cmd: np.ndarray, w2_max: float, out: np.ndarray) -> None:
+    """The squared speeds the plant applies for a command sent in ``HIL_ACTUATOR_CONTROLS``: normalised by w2_max,
+    carried as float32, clamped to [0, 1] (NaN to 0), scaled back. The in-process loops apply it too."""
+    for i in range(4):
+        v = np.float64(np.float32(w2_cmd[i] / w2_max))
+        if not (0.0 <= v <= 1.0):
+            v = 1.0 if v > 1.0 else 0.0
+        out[i] = v * w2_max

@@ -330,6 +330,7 @@ class Autopilot:
         self.missions.stop()
         self.failsafe.clear()
         if self.record is not None:
+            self.record.end(self.vehicle.t_us, self.vehicle.x.tolist())
             self.record.flush()
         if self.tlog is not None:
             self.tlog.flush()
@@ -594,6 +595,8 @@ class Autopilot:
 
     def close(self) -> None:
         if self.record is not None:
+            if self.running:
+                self.record.end(self.vehicle.t_us, self.vehicle.x.tolist())
             self.record.close()
         if self.tlog is not None:
             self.tlog.close()

@@ -24,18 +24,28 @@ class Record:
         self.path = Path(path)
         self._f: IO[str] | None = None
         self.rows = 0
+        self._ended = False
 
     def start(self) -> None:
         self.close()
         self._f = open(self.path, "w", buffering=1 << 16)  # noqa: SIM115 - owned until close()
         self._f.write(HEADER + "\n")
         self.rows = 0
+        self._ended = False
 
     def row(self, t_us: int, x: list[float], w2_cmd: list[float], w2: np.ndarray, cap: np.ndarray) -> None:
         if self._f is None:
             return
         self._f.write(_ROW % (t_us, *x, *w2_cmd, *w2.tolist(), *cap.tolist()))
         self.rows += 1
+
+    def end(self, t_us: int, x: list[float]) -> None:
+        """The last row: the state at the end of the last period flown (a crash inside it shows only here),
+        with the command columns empty (nan). Written once per mission."""
+        if self._f is None or self._ended or self.rows == 0:
+            return
+        self._f.write(f"{t_us},{','.join(map(repr, x))}{',nan' * 12}\n")
+        self._ended = True
 
     def flush(self) -> None:
         if self._f is not None:
