@@ -226,19 +226,28 @@ class Gcs:
             self.recv(None, 0.2)
 
 
-def read_plant_record(path: Path) -> tuple[list[str], np.ndarray]:
+def read_plant_record(path: Path) -> tuple[list[str], np.ndarray, np.ndarray | None]:
+    """(header, one row per period flown, the closing row or None). The plant ends its record with the state after
+    the last period (no command: NaN in the w2_cmd columns)."""
     lines = path.read_text().splitlines()
     header = lines[0].split(",")
-    return header, np.array([[float(v) for v in ln.split(",")] for ln in lines[1:] if ln])
+    rows = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:] if ln])
+    closing = None
+    if len(rows) and np.isnan(rows[-1, header.index("w2_cmd_1")]):
+        closing, rows = rows[-1], rows[:-1]
+        assert len(rows) == 0 or closing[0] == rows[-1, 0] + 4000
+    assert not np.isnan(rows[:, header.index("w2_cmd_1")]).any()
+    return header, rows, closing
 
 
 def in_process_flight(n_steps: int, law: str = "cismc", source: str = "standard",
                       items: list[MissionItem] | None = None, fault: Any = None,
-                      pid_preset: str = "per-degree") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                      pid_preset: str = "per-degree") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The lockstep loop without sockets: state k -> measure -> controller -> float32 controls -> physics.
 
     Returns (states (n, 12) at the start of each period, commanded w^2 as the plant applies them (n, 4),
-    controller outputs (n, 24)). The controls go through float32 exactly as HIL_ACTUATOR_CONTROLS carries them.
+    controller outputs (n, 24), the state after the last period). The controls go through float32 exactly as
+    HIL_ACTUATOR_CONTROLS carries them (written out here, independently of quadrotor.wire.motor_command_into).
     """
     from companion.controller import O_W2, Controller, ControllerConfig
     from quadrotor.airframe import load_airframe
@@ -260,7 +269,7 @@ def in_process_flight(n_steps: int, law: str = "cismc", source: str = "standard"
         w2 = np.array([float(np.float32(out[O_W2 + i] / af.w2_max)) * af.w2_max for i in range(4)])
         w2s[k] = w2
         v.step(w2)
-    return xs, w2s, outs
+    return xs, w2s, outs, v.x.copy()
 
 
 def wait_log(proc: Proc, text: str, timeout: float, count: int = 1) -> None:

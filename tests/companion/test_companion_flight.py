@@ -36,13 +36,15 @@ def procs(tmp_path) -> Iterator[Processes]:
 
 
 def assert_matches_in_process(plant_csv, companion_csv, source="standard", law="cismc", items=None):
-    header, rec = read_plant_record(plant_csv)
+    header, rec, closing = read_plant_record(plant_csv)
     assert header[:13] == ["t_us", "phi", "dphi", "theta", "dtheta", "psi", "dpsi", "x", "dx", "y", "dy", "z", "dz"]
     n = len(rec)
-    xs, w2s, outs = in_process_flight(n, law=law, source=source, items=items)
+    xs, w2s, outs, x_end = in_process_flight(n, law=law, source=source, items=items)
     np.testing.assert_array_equal(rec[:, 0], np.arange(n) * 4000.0)
     np.testing.assert_array_equal(rec[:, 1:13], xs)  # the trajectory, bit for bit
     np.testing.assert_array_equal(rec[:, 13:17], w2s)
+    if closing is not None:
+        np.testing.assert_array_equal(closing[1:13], x_end)
     t_c, v_c = read_record(companion_csv)
     # the companion answered every period once (resends are not recorded twice); rows beyond the plant's last are
     # the answer to the state that was in flight when the plant was disarmed
@@ -235,7 +237,7 @@ def test_real_time_plant_is_flown_too(procs):
     finally:
         f.gcs.close()
     assert wall > 3.5  # it really ran at the wall clock's pace
-    header, rec = read_plant_record(f.plant_record)
+    header, rec, _ = read_plant_record(f.plant_record)
     assert len(rec) >= 990 and abs(rec[-1, header.index("z")] - 1.0) < 0.1
     stats = json.loads(f.stats_path.read_text())
     assert stats["loop"]["controller_updates"] >= 0.95 * len(rec)

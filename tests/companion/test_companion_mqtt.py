@@ -68,7 +68,7 @@ def test_telemetry_commands_fault_and_a_broker_restart_leave_the_flight_bit_iden
         f.gcs.close()
         sub.close()
     # the fault reached the plant: motor 1 capped at (1 - gamma) w2max from t = 10 s on
-    header, rec = read_plant_record(f.plant_record)
+    header, rec, _ = read_plant_record(f.plant_record)
     cap1 = rec[:, header.index("w2_cap_1")]
     t = rec[:, 0] * 1e-6
     assert (cap1[t < 10.0] == 800.0).all()
@@ -76,7 +76,7 @@ def test_telemetry_commands_fault_and_a_broker_restart_leave_the_flight_bit_iden
     assert any("fault: motor 1 hard-over" in e["text"] for e in sub.events("fault_onset"))
     # and the whole flight equals the in-process loop with that fault, the broker outage notwithstanding
     n = len(rec)
-    xs, w2s, _ = in_process_flight(n, fault=Fault.hard_over(1, float(np.float32(0.3)), 10.0))
+    xs, w2s, _, _ = in_process_flight(n, fault=Fault.hard_over(1, float(np.float32(0.3)), 10.0))
     np.testing.assert_array_equal(rec[:, 1:13], xs)
     np.testing.assert_array_equal(rec[:, 13:17], w2s)
     stats = json.loads(f.stats_path.read_text())
@@ -126,7 +126,7 @@ def test_controller_switch_in_flight_is_bumpless_and_disarm_commands_reach_the_p
         f.gcs.close()
         sub.close()
     assert not any(s.startswith("crash") for s in f.gcs.statustexts)
-    _header, rec = read_plant_record(f.plant_record)
+    _header, rec, _ = read_plant_record(f.plant_record)
     x = rec[:, 1:13]
     k30 = 7500  # t = 30 s: the square's third corner (0, 1.5, 2)
     assert np.abs(x[k30, [6, 8, 10]] - [0.0, 1.5, 2.0]).max() < 0.3
@@ -166,7 +166,7 @@ def test_fault_onset_and_crash_reach_mqtt_as_events(procs):
     finally:
         f.gcs.close()
         sub.close()
-    _, rec = read_plant_record(f.plant_record)
+    _, rec, _ = read_plant_record(f.plant_record)
     assert rec[-1, 0] * 1e-6 < 5.0  # it came down soon after the onset at 3 s
 
 
