@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from quadrotor.jit import kernel
+
 _A = 6378137.0
 _F = 1.0 / 298.257223563
 _E2 = _F * (2.0 - _F)
@@ -41,6 +43,7 @@ class Home:
         return cls(lat, lon, alt)
 
 
+@kernel
 def _ecef(lat: float, lon: float, alt: float) -> tuple[float, float, float]:
     sl, cl = math.sin(lat), math.cos(lat)
     n = _A / math.sqrt(1.0 - _E2 * sl * sl)
@@ -49,8 +52,14 @@ def _ecef(lat: float, lon: float, alt: float) -> tuple[float, float, float]:
 
 def enu_to_geodetic(e: float, n: float, u: float, home: Home) -> tuple[float, float, float]:
     """ENU metres about ``home`` -> (lat deg, lon deg, alt m AMSL)."""
-    lat0, lon0 = math.radians(home.lat_deg), math.radians(home.lon_deg)
-    x0, y0, z0 = _ecef(lat0, lon0, home.alt_m)
+    return enu_to_geodetic_k(e, n, u, home.lat_deg, home.lon_deg, home.alt_m)
+
+
+@kernel
+def enu_to_geodetic_k(e: float, n: float, u: float, lat0_deg: float, lon0_deg: float,
+                      alt0_m: float) -> tuple[float, float, float]:
+    lat0, lon0 = math.radians(lat0_deg), math.radians(lon0_deg)
+    x0, y0, z0 = _ecef(lat0, lon0, alt0_m)
     sl, cl, so, co = math.sin(lat0), math.cos(lat0), math.sin(lon0), math.cos(lon0)
     x = x0 - so * e - sl * co * n + cl * co * u
     y = y0 + co * e - sl * so * n + cl * so * u

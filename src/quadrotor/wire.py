@@ -15,9 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadrotor import frames
-from quadrotor.geodetic import Home, enu_to_geodetic, geodetic_to_enu
+from quadrotor.geodetic import Home, enu_to_geodetic_k, geodetic_to_enu
 from quadrotor.jit import kernel
-from quadrotor.mission import f32
 
 STATE_SOURCES = ("standard", "hil")
 # Order of the 12 floats of the standard pair: ATTITUDE (roll, pitch, yaw, rollspeed, pitchspeed, yawspeed) then
@@ -98,18 +97,32 @@ class HilFields:
     vz: int
 
 
-def _i16(v: float) -> int:
-    return int(max(-32768, min(32767, round(v))))
+@kernel
+def encode_hil_into(x: np.ndarray, lat0: float, lon0: float, alt0: float, out: np.ndarray) -> None:
+    """The 13 state values of HIL_STATE_QUATERNION (quaternion w, x, y, z and body rates as float32; lat, lon
+    in 1e-7 degrees, alt in mm, vx, vy, vz in cm/s as integers held in floats) for the home (lat0, lon0, alt0)."""
+    roll, pitch, yaw = frames.euler_enu_to_ned(x[0], x[2], x[4])
+    p, q, r = frames.body_rates_from_euler_rates(x[0], x[2], x[1], x[3], x[5])
+    qw, qx, qy, qz = frames.quaternion_from_euler(roll, pitch, yaw)
+    vals = (qw, qx, qy, qz, p, -q, -r)
+    for i in range(7):
+        out[i] = np.float32(vals[i])
+    lat, lon, alt = enu_to_geodetic_k(x[6], x[8], x[10], lat0, lon0, alt0)
+    out[7] = np.round(lat * 1e7)
+    out[8] = np.round(lon * 1e7)
+    out[9] = np.round(alt * 1000.0)
+    vel = (x[9] * 100.0, x[7] * 100.0, -x[11] * 100.0)
+    for i in range(3):
+        v = np.round(vel[i])
+        out[10 + i] = -32768.0 if v < -32768.0 else (32767.0 if v > 32767.0 else v)
 
 
 def encode_hil(x: np.ndarray, home: Home) -> HilFields:
-    roll, pitch, yaw = frames.euler_enu_to_ned(x[0], x[2], x[4])
-    p, q, r = frames.body_rates_from_euler_rates(x[0], x[2], x[1], x[3], x[5])
-    quat = tuple(f32(c) for c in frames.quaternion_from_euler(roll, pitch, yaw))
-    lat, lon, alt = enu_to_geodetic(x[6], x[8], x[10], home)
-    return HilFields(quat, f32(p), f32(-q), f32(-r),  # type: ignore[arg-type]
-                     int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
-                     _i16(x[9] * 100.0), _i16(x[7] * 100.0), _i16(-x[11] * 100.0))
+    out = np.empty(13)
+    encode_hil_into(np.asarray(x, dtype=float), home.lat_deg, home.lon_deg, home.alt_m, out)
+    v = out.tolist()
+    return HilFields((v[0], v[1], v[2], v[3]), v[4], v[5], v[6], int(v[7]), int(v[8]), int(v[9]), int(v[10]),
+                     int(v[11]), int(v[12]))
 
 
 def decode_hil(f: HilFields, home: Home) -> np.ndarray:
