@@ -154,6 +154,7 @@ def control_step(law: int, t: float, xm: np.ndarray, times: np.ndarray, points: 
     psi_ref = ref[9]
     yaw_inv = psi if opts[OPT_YAW_MEASURED] != 0.0 else psi_ref
     if active:
+        # Reconfigured: the tilt must point where the vehicle actually is in yaw (NOTES #16), led by the filter lag.
         yaw_inv = psi + dpsi * aft[AP_YAW_LEAD]
 
     # Outer loop: z gives u1, then x and y give the virtual inputs u_x, u_y.
@@ -167,8 +168,9 @@ def control_step(law: int, t: float, xm: np.ndarray, times: np.ndarray, points: 
         if opts[OPT_Z_FF] != 0.0:
             u1 += m * g
     if active:
-        # Limits as estimated; thrust demand kept below what leaves roll and pitch balanced (companion.aftc).
-        motor_caps(ast, aft, ast[S_CAPS:S_CAPS + 4])
+        motor_caps(ast, aft, ast[S_CAPS:S_CAPS + 4])  # the limits as estimated
+        # Thrust demand kept below what leaves roll and pitch balanced (companion.aftc.balanced_thrust_max): the
+        # allocation ranks thrust first, and a saturated thrust demand would otherwise spend the attitude authority.
         f_bal = balanced_thrust_max(ast[S_CAPS:S_CAPS + 4], aft)
         if u1 > f_bal:
             u1 = f_bal
@@ -193,7 +195,7 @@ def control_step(law: int, t: float, xm: np.ndarray, times: np.ndarray, points: 
         uy = ay / g
     auth_p = 0.0
     auth_r = 0.0
-    if active:
+    if relaxed:
         # What the (estimated) motor limits leave for roll and pitch at this thrust, and the tilt that needs.
         caps = ast[S_CAPS:S_CAPS + 4]
         auth_p, auth_r = symmetric_authority(caps, max(u1, 0.0) / aft[AP_B])
@@ -225,8 +227,8 @@ def control_step(law: int, t: float, xm: np.ndarray, times: np.ndarray, points: 
         f_phi = p[P_H1] * dtheta * dpsi - p[P_JR_IX] * omega_r * dtheta + p[P_H3] * rotational_drag(dphi, drag_abs)
         f_theta = p[P_H4] * dphi * dpsi + p[P_JR_IY] * omega_r * dphi + p[P_H6] * rotational_drag(dtheta, drag_abs)
         f_psi = p[P_H7] * dphi * dtheta + p[P_H8] * rotational_drag(dpsi, drag_abs)
-        if active:
-            # Track the (rotating) references with their derivatives; yaw is held or, relaxed, given up.
+        if relaxed:
+            # Track the rotating references with their derivatives; yaw is given up.
             ddpsi = f_psi + ast[S_TPSI_ACH] / aft[AP_IZ]
             dphi_d, ddphi_d, dtheta_d, ddtheta_d = relaxed_reference_derivatives(ux, uy, yaw_inv, dpsi, ddpsi)
             g_ = aft[AP_ATT:AP_ATT + 8]

@@ -10,7 +10,8 @@ Two detectors run side by side; ``fdi.source`` in aftc.yaml picks the one the re
   should give (Eq. 2). Mapped back through M^-1 (Eq. 2 is square and invertible) the residual is a per-motor w^2
   deviation; a single limited motor shows as a deficit on its own column. Low-pass filtered, thresholded and
   debounced; the cap is the mean applied w^2 (command + raw deviation) while the deficit lasts.
-Both are armed once the vehicle is airborne (the ground holds it before take-off, which no model predicts).
+The residual detector is armed once the vehicle is airborne (the ground holds it before take-off, which no
+model predicts); the ESC detector needs no arming.
 """
 
 from __future__ import annotations
@@ -78,7 +79,7 @@ from quadrotor.model import (
 @kernel
 def fdi_esc(ast: np.ndarray, esc: np.ndarray, w2_prev: np.ndarray, aft: np.ndarray, t: float) -> None:
     """One ESC sample ``esc`` = [rpm1..4, fresh] against the command ``w2_prev`` it answers."""
-    if esc[4] == 0.0 or ast[S_ARMED] == 0.0:
+    if esc[4] == 0.0:  # (the ESCs tell the truth on the ground too: no arming needed)
         return
     period = aft[AP_ESC_PERIOD] * 1e-6
     best = -1
