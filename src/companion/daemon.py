@@ -153,6 +153,7 @@ class Companion:
         self._param_waiters: dict[str, asyncio.Future[float]] = {}
         self._tasks: set[asyncio.Task[Any]] = set()
         self._chunks: dict[int, dict[int, str]] = {}
+        self._aftc_status: tuple[int, int] = (0, 0)
         self._act = mavlink.MAVLink_hil_actuator_controls_message
 
     # ------------------------------------------------------------------------------------------------ setup
@@ -238,6 +239,9 @@ class Companion:
         data: dict[str, Any] = {"loop": self.stats.as_dict(), "stale_states": self.responder.stale,
                                 "downloads": self.downloads, "switches": self.responder.switch_log,
                                 "clip_counts": self.controller.clip_counts}
+        report = getattr(self.controller, "aftc_report", None)
+        if report is not None:
+            data["aftc"] = report
         if self.link is not None:
             data["link"] = asdict(self.link.stats)
         if self.mqtt is not None:
@@ -368,6 +372,7 @@ class Companion:
         self.flying = flying
         if flying:
             self.responder.start_mission()
+            self._aftc_status = (0, 0)
             self.event("mission_started", controller=self.controller.config.law)
             st = self.last_state
             # The plant sends the first state of a mission just before the heartbeat that says AUTO.MISSION; answer
@@ -388,6 +393,23 @@ class Companion:
         self._send_controls(state.t_us, controls, mode)
         self.stats.add_answer(time.perf_counter() - t_recv)
         self.responder.record_pending()
+        if mode:
+            self._check_fault_detection()
+
+    def _check_fault_detection(self) -> None:
+        """Law aftc: announce a change of its fault detection / reconfiguration (event + STATUSTEXT)."""
+        status = getattr(self.controller, "aftc_status", (0, 0))
+        if status == self._aftc_status:
+            return
+        self._aftc_status = status
+        motor, mode = status
+        report = getattr(self.controller, "aftc_report", None) or {}
+        detected = report.get("detected") or {}
+        self.event("fault_detected", **{"motor": motor, **detected, "mode": report.get("mode", mode)})
+        if motor and self.link is not None:
+            cap = detected.get("cap_w2", float("nan"))
+            text = f"AFTC: motor {motor} cap {cap:.0f} {report.get('mode', mode)}"[:STATUSTEXT_LEN]
+            self.link.send(mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_WARNING, text.encode(), 0, 0))
 
     def _send_controls(self, t_us: int, controls: tuple[float, ...], mode: int) -> None:
         if self.link is not None:
@@ -475,6 +497,7 @@ class Companion:
             "fault": self.fault_state(st.t),
             "controller": {"law": ctl.config.law, "pid_preset": ctl.config.pid_preset,
                            "reference": ctl.config.reference},
+            "fdi": {"motor": self._aftc_status[0], "mode": self._aftc_status[1]},
             "armed": self.armed, "flying": self.flying,
             "mission": {"current": self.mission_current[0], "total": self.mission_current[1],
                         "items": len(self.items) if self.items is not None else None},

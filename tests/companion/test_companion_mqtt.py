@@ -195,3 +195,32 @@ def test_tls_and_a_password_protected_broker(procs):
         sub.close()
     log = f.companion.log()
     assert "MQTT connected to 127.0.0.1" in log
+
+
+def test_aftc_fault_detection_is_announced(procs):
+    """Law aftc reads the ESC telemetry the companion asks for; its detection of a capped motor becomes a
+    fault_detected event, and its report goes into the --stats file."""
+    from quadrotor.geodetic import Home
+    from quadrotor.mission import items_from_points
+
+    port = free_tcp_port()
+    procs.mosquitto(port)
+    sub = Subscriber(port)
+    items = items_from_points([(0, 0, 0, 0), (4, 0, 0, 1.5), (10, 0, 0, 1.5)], Home())
+    f = start_flight(procs, items, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}", "--controller", "aftc",
+                                                   "--airframe", "physical"),
+                     plant_args=("--airframe", "physical", "--fault-motor", "1", "--gamma", "0.7",
+                                 "--fault-time", "5"))
+    try:
+        f.start_mission()
+        ev = sub.wait(lambda: [e for e in sub.events("fault_detected") if e["motor"]], 60.0, "fault_detected")[0]
+        assert ev["motor"] == 1 and 5.0 <= ev["time_s"] < 6.0 and ev["mode"] in ("reallocated", "relaxed-yaw")
+        assert abs(ev["gamma_estimate"] - 0.7) < 0.1
+        f.fly_until(10.0)
+        f.finish()
+    finally:
+        f.gcs.close()
+        sub.close()
+    stats = json.loads(f.stats_path.read_text())
+    assert stats["aftc"]["detected"]["motor"] == 1
+    assert not any(s.startswith("crash") for s in f.gcs.statustexts)
