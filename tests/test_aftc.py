@@ -29,7 +29,7 @@ PHYSICAL = load_airframe("physical")
 # Stated detection time: within 0.05 s of the first control period in which the faulty motor is commanded above
 # its cap by more than the detection threshold (a cap the motor is never asked to pass cannot be seen; at the
 # corner of the square at 10 s the thrust dips, so for gamma = 0.6 that moment comes ~0.07 s after the onset).
-# Measured: 0.012-0.016 s at 250 Hz ESC telemetry, 0.012 s for the residual.
+# Measured: 0.008 s after onset at 250 Hz ESC telemetry, 0.004-0.008 s for the residual (gamma >= 0.7).
 DETECTION_WITHIN_S = 0.05
 
 
@@ -70,7 +70,7 @@ def test_fdi_finds_the_motor_and_its_cap(tmp_path, source, motor, gamma):
     assert abs(det["gamma_estimate"] - gamma) <= 0.05
     conf = load_aftc_config(cfg)
     threshold = conf.esc_threshold_w2 if source == "esc" else conf.residual_threshold_w2
-    n = 3  # the debounce, 0.012 s, in control periods
+    n = 2 if source == "esc" else 1  # the debounce: two consecutive ESC samples; one period of the residual
     over = (d.t >= 10.0) & (d.w2_cmd[:, motor - 1] > d.w2_cap[:, motor - 1] + threshold)
     visible = next(d.t[i] for i in range(len(over) - n) if over[i:i + n].all())
     assert visible < det["time_s"] <= visible + DETECTION_WITHIN_S
@@ -85,9 +85,10 @@ def test_fdi_estimates_are_tight_with_esc_telemetry():
         assert abs(det["gamma_estimate"] - gamma) < 0.005
 
 
-@pytest.mark.parametrize("airframe", ["physical", "paper"])
-def test_no_false_detection_in_a_no_fault_square(airframe):
-    sc = Scenario(airframe=airframe, controller=ControllerConfig(law="aftc"))
+@pytest.mark.parametrize(("airframe", "reference"), [("physical", "ramp"), ("paper", "ramp"), ("physical", "step"),
+                                                     ("physical", "step-ahead"), ("consistent-d", "ramp")])
+def test_no_false_detection_in_a_no_fault_square(airframe, reference):
+    sc = Scenario(airframe=airframe, controller=ControllerConfig(law="aftc", reference=reference))
     s = simulate(sc).summary
     assert s["completed"]
     assert s["aftc"]["esc"] is None and s["aftc"]["residual"] is None and s["aftc"]["detected"] is None

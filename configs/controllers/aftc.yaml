@@ -8,9 +8,10 @@ fdi:
   # eRPM every frame). At the plant's default 10 Hz a nearly dead motor flips the vehicle before a second sample.
   esc_rate_hz: 250
   esc_threshold_w2: 20       # applied w^2 below command by more than this is suspicious (rpm quantisation ~ +-3)
-  esc_debounce_s: 0.012      # ... for at least this long (three samples at 250 Hz)
+  esc_debounce_s: 0.004      # ... for at least this long more (two consecutive samples at 250 Hz); near a
+                             # dead motor every period counts (0.012 s: gamma 0.975 flies with 0.84 m RMS, 0.98 falls)
   residual_threshold_w2: 40  # per-motor w^2 deficit of the acceleration residual (0.05 of [w^2]max)
-  residual_debounce_s: 0.012
+  residual_debounce_s: 0.004
   residual_tau_s: 0.004      # low-pass time constant of the residual (one control period)
 reconfiguration:
   cap_margin_w2: 4           # allocate the faulty motor up to (estimated cap - margin): ESC rpm quantisation ~ +-3

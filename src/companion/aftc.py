@@ -57,9 +57,9 @@ class AftcConfig:
     arm_height_m: float = 0.3
     esc_rate_hz: float = 250.0
     esc_threshold_w2: float = 20.0
-    esc_debounce_s: float = 0.012
+    esc_debounce_s: float = 0.004
     residual_threshold_w2: float = 40.0
-    residual_debounce_s: float = 0.012
+    residual_debounce_s: float = 0.004
     residual_tau_s: float = 0.004
     cap_margin_w2: float = 4.0
     yaw_margin: float = 0.1
