@@ -99,6 +99,21 @@ def test_no_false_detection_in_a_no_fault_square(airframe, reference):
         assert s[key] == c[key]
 
 
+@pytest.mark.parametrize("gamma", [0.0, 0.9])
+def test_residual_detector_with_the_hil_state_source(tmp_path, gamma):
+    # HIL_STATE_QUATERNION carries velocity in whole cm/s: differenced at 250 Hz that is 2.5 m/s^2 of noise, so the
+    # residual works on the (float32) rates only and must neither false-alarm nor miss.
+    sc = Scenario(airframe="physical", controller=ControllerConfig(law="aftc", aftc=residual_config(tmp_path)),
+                  state_source="hil", fault=Fault.hard_over(1, gamma, 10.0) if gamma else Fault())
+    s = simulate(sc).summary
+    assert s["completed"]
+    det = s["aftc"]["residual"]
+    if gamma == 0.0:
+        assert det is None and s["aftc"]["esc"] is None
+    else:
+        assert det["motor"] == 1 and abs(det["gamma_estimate"] - gamma) < 0.01 and det["time_s"] < 10.01
+
+
 def test_a_fault_the_motor_never_meets_is_not_reported():
     # gamma = 0.15 caps motor 1 at 680, which the ramp square never commands: nothing to detect, CISMC flies.
     s = aftc_flight(0.15, duration=60.0).summary

@@ -5,11 +5,11 @@ Two detectors run side by side; ``fdi.source`` in aftc.yaml picks the one the re
   A motor whose applied w^2 stays below the w^2 the companion commanded (the sample answers the last command) by
   more than a threshold for a debounce time is faulty; its cap is the applied value while it is saturated, and is
   lowered again whenever the motor is later seen saturated below the estimate.
-- ``residual``: the torques and thrust that explain the observed accelerations (finite differences of the
-  measured Euler rates and vertical speed, less the model's known drift, Eq. 3) against those the last command
-  should give (Eq. 2). Mapped back through M^-1 (Eq. 2 is square and invertible) the residual is a per-motor w^2
-  deviation; a single limited motor shows as a deficit on its own column. Low-pass filtered, thresholded and
-  debounced; the cap is the mean applied w^2 (command + raw deviation) while the deficit lasts.
+- ``residual``: the torques that explain the observed angular accelerations (finite differences of the measured
+  Euler rates, less the model's known drift, Eq. 3) against those the last command should give (Eq. 2), low-pass
+  filtered and projected on each motor's column of Eq. (2): a single limited motor shows as a deficit on its own
+  column, which must explain most of the residual. Thresholded and debounced; the cap is the mean applied w^2
+  (command + raw deviation) while the deficit lasts.
 The residual detector is armed once the vehicle is airborne (the ground holds it before take-off, which no
 model predicts); the ESC detector needs no arming.
 """
@@ -22,7 +22,6 @@ import numpy as np
 
 from companion.aftc import (
     AP_ARM_Z,
-    AP_B,
     AP_D,
     AP_ESC_DEB,
     AP_ESC_PERIOD,
@@ -71,7 +70,6 @@ from quadrotor.model import (
     P_H11,
     P_JR_IX,
     P_JR_IY,
-    P_M,
     rotational_drag,
 )
 
@@ -126,45 +124,47 @@ def fdi_residual(ast: np.ndarray, xm: np.ndarray, w2_prev: np.ndarray, p: np.nda
     f0 = ast[S_RES_FPREV + 0]
     f1 = ast[S_RES_FPREV + 1]
     f2 = ast[S_RES_FPREV + 2]
-    f3 = ast[S_RES_FPREV + 3]
-    c0 = ast[S_RES_FPREV + 4]
     fnow = ast[S_RES_FPREV:S_RES_FPREV + 5]
     _drift(xm, omega_r, p, fnow)
     rates = (xm[1], xm[3], xm[5], xm[11])
     valid = ast[S_RES_VALID] != 0.0 and ast[S_ARMED] != 0.0
     if valid:
-        m = p[P_M]
-        b, lb, d = aft[AP_B], aft[AP_LB], aft[AP_D]
+        lb, d = aft[AP_LB], aft[AP_D]
         acc_phi = (rates[0] - ast[S_RES_PREV + 0]) / dt
         acc_theta = (rates[1] - ast[S_RES_PREV + 1]) / dt
         acc_psi = (rates[2] - ast[S_RES_PREV + 2]) / dt
-        acc_z = (rates[3] - ast[S_RES_PREV + 3]) / dt
-        cos_mean = 0.5 * (c0 + fnow[4])
-        if cos_mean < 0.1:
-            cos_mean = 0.1
-        # Observed input minus commanded input (Eq. 2 applied to the last command).
+        # Observed torques minus those Eq. (2) gives for the last command. Thrust is left out: differencing the
+        # vertical speed is too coarse with some state sources (HIL_STATE_QUATERNION: 1 cm/s, i.e. 2.5 m/s^2 at
+        # 250 Hz), while the rates are float32.
         w1, w2, w3, w4 = w2_prev[0], w2_prev[1], w2_prev[2], w2_prev[3]
-        dF = m * (acc_z - 0.5 * (f3 + fnow[3])) / cos_mean - b * (w1 + w2 + w3 + w4)
         dtp = aft[AP_IX] * (acc_phi - 0.5 * (f0 + fnow[0])) - lb * (w4 - w2)
         dtt = aft[AP_IY] * (acc_theta - 0.5 * (f1 + fnow[1])) - lb * (w3 - w1)
         dty = aft[AP_IZ] * (acc_psi - 0.5 * (f2 + fnow[2])) - d * (w1 - w2 + w3 - w4)
-        # M^-1 (quadrotor.mixer.inverse_mixer_matrix): per-motor w^2 deviation.
-        qb, hlb, qd = 1.0 / (4.0 * b), 1.0 / (2.0 * lb), 1.0 / (4.0 * d)
-        dev0 = qb * dF - hlb * dtt + qd * dty
-        dev1 = qb * dF - hlb * dtp - qd * dty
-        dev2 = qb * dF + hlb * dtt + qd * dty
-        dev3 = qb * dF + hlb * dtp - qd * dty
         alpha = 1.0 - math.exp(-dt / aft[AP_RES_TAU])
+        ast[S_RES_FILT + 0] += alpha * (dtp - ast[S_RES_FILT + 0])
+        ast[S_RES_FILT + 1] += alpha * (dtt - ast[S_RES_FILT + 1])
+        ast[S_RES_FILT + 2] += alpha * (dty - ast[S_RES_FILT + 2])
+        fp, ft, fy = ast[S_RES_FILT + 0], ast[S_RES_FILT + 1], ast[S_RES_FILT + 2]
+        norm2 = fp * fp + ft * ft + fy * fy
+        # One motor i off by dev_i (applied - commanded w^2) gives dtau = dev_i * (its column of Eq. 2's torque rows):
+        # columns (0, -lb, d), (-lb, 0, -d), (0, lb, d), (lb, 0, -d), all of squared length lb^2 + d^2.
+        q = 1.0 / (lb * lb + d * d)
         best = -1
         best_def = 0.0
         for i in range(4):
-            dev = dev0 if i == 0 else (dev1 if i == 1 else (dev2 if i == 2 else dev3))
-            ast[S_RES_FILT + i] += alpha * (dev - ast[S_RES_FILT + i])
-            deficit = -ast[S_RES_FILT + i]
-            if deficit > aft[AP_RES_THR]:
+            cp = 0.0 if i % 2 == 0 else (-lb if i == 1 else lb)
+            ct = (-lb if i == 0 else lb) if i % 2 == 0 else 0.0
+            cy = d if i % 2 == 0 else -d
+            dev = q * (cp * fp + ct * ft + cy * fy)
+            dev_raw = q * (cp * dtp + ct * dtt + cy * dty)
+            deficit = -dev
+            # The single-motor hypothesis must explain the residual (what it leaves is under half of it).
+            rp, rt, ry = fp - dev * cp, ft - dev * ct, fy - dev * cy
+            fits = rp * rp + rt * rt + ry * ry <= 0.25 * norm2
+            if deficit > aft[AP_RES_THR] and fits:
                 # The cap is the mean applied w^2 (command + raw deviation) over the run of the deficit.
                 ast[S_RES_RUN + i] += dt
-                ast[S_RES_APPL + i] += w2_prev[i] + dev
+                ast[S_RES_APPL + i] += w2_prev[i] + dev_raw
                 if ast[S_RES_RUN + i] >= aft[AP_RES_DEB] - 1e-9 and deficit > best_def:
                     best = i
                     best_def = deficit
