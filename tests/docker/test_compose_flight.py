@@ -7,7 +7,7 @@ the companion's MQTT telemetry is seen on the broker through its published loopb
 leaves no container, network or volume of the project.
 
 Faults injected mid-flight (lockstep, so a flight the fault does not touch is the clean flight to the bit):
-- the broker stopped and started: the flight is the clean one, and telemetry comes back;
+- the broker stopped and started: the flight is the clean one (bit for bit), and telemetry comes back;
 - the companion stopped: the plant's companion-loss failsafe (COM_OF_LOSS_T, 1 s) ends the flight, the plant's
   STATUSTEXT is in its .tlog and the ground's summary names it;
 - the companion restarted: the new companion reports the vehicle again on MQTT; the flight ends by the failsafe
@@ -43,9 +43,16 @@ from docker_harness import (
 
 pytestmark = pytest.mark.docker
 
-# The lockstep flight and `simulate` differ by MAVLink's float32 rounding of the motor command (docs/ground.md);
-# measured here: 7e-10 m of RMS error. Anything beyond a micrometre is a different trajectory.
-RMS_AGREEMENT_M = 1e-6
+# A lockstep flight through the processes is bit-identical to `simulate` of the same scenario (README, DESIGN.md):
+# the same compiled kernels on the same MAVLink-rounded numbers. So every figure of the verdict agrees exactly.
+VERDICT_KEYS = ("completed", "crash", "yaw_control_lost", "rms_position_error_m", "max_position_error_m",
+                "max_tilt_deg", "final_position_error_m", "motor_saturation_fraction", "actuator_saturation_fraction",
+                "flown_s", "duration_s", "fault")
+
+
+def _assert_same_flight(summary: dict, expected: dict) -> None:
+    differ = {k: (summary.get(k), expected.get(k)) for k in VERDICT_KEYS if summary.get(k) != expected.get(k)}
+    assert not differ, f"the compose flight differs from quadftc simulate (flight, simulate): {differ}"
 FLIGHT_TIMEOUT_S = 600.0  # a 60 s mission in lockstep through three containers takes far less; this is a bound
 SCENARIO = {"CONTROLLER": "cismc", "FAULT_MOTOR": "1", "GAMMA": "0.15", "FAULT_TIME": "10", "AIRFRAME": "paper",
             "CLOCK": "lockstep", "FLIGHT": "flight"}
@@ -158,17 +165,14 @@ def test_compose_flight_completes_reports_and_cleans_up(compose: ComposeProject,
     assert "flight.csv" in names and "records/plant.tlog" in names, names
     assert _tlog_heartbeats(flight / "records" / "plant.tlog") > 0
 
-    expected = in_process
-    assert summary["completed"] == expected["completed"]
-    assert summary["fault"] == expected["fault"]
-    assert summary["rms_position_error_m"] == pytest.approx(expected["rms_position_error_m"], abs=RMS_AGREEMENT_M)
+    _assert_same_flight(summary, in_process)
 
     topics = {topic for topic, _ in telemetry.messages}
     assert "quadftc/1/telemetry" in topics, f"no telemetry on the broker; topics seen: {sorted(topics)}"
     sample = next(json.loads(p) for t, p in telemetry.messages if t == "quadftc/1/telemetry")
     assert isinstance(sample, dict) and sample, sample
     print(f"compose flight: exit {up.returncode}, {flight_wall_s:.1f} s wall, rms {summary['rms_position_error_m']!r}"
-          f" vs in-process {expected['rms_position_error_m']!r}, "
+          f" vs in-process {in_process['rms_position_error_m']!r}, "
           f"{sum(t == 'quadftc/1/telemetry' for t, _ in telemetry.messages)} telemetry messages")
 
 
@@ -257,8 +261,9 @@ def test_broker_stopped_and_started_mid_flight_leaves_the_flight_unchanged(compo
         rec.close()
     summary = json.loads((_copy_flight_dir(compose, tmp_path) / "summary.json").read_text())
     assert code == 0 and summary["completed"], (code, summary.get("end"))
-    assert summary["rms_position_error_m"] == pytest.approx(in_process["rms_position_error_m"], abs=RMS_AGREEMENT_M)
+    _assert_same_flight(summary, in_process)
     assert back, "no MQTT message from the companion after the broker came back"
+    print(f"broker stopped and started: ground exit {code}, rms {summary['rms_position_error_m']!r}")
 
 
 @pytest.mark.compose_flight
@@ -277,6 +282,7 @@ def test_companion_stopped_mid_flight_triggers_the_plants_failsafe(compose: Comp
     assert not summary["completed"]
     assert "failsafe" in (summary.get("end") or ""), summary.get("end")
     assert code != 0, "a flight ended by a failsafe must not report success"
+    print(f"companion stopped: ground exit {code}, end: {summary.get('end')}")
 
 
 @pytest.mark.compose_flight
@@ -299,10 +305,11 @@ def test_companion_restarted_mid_flight_reconnects(compose: ComposeProject, tmp_
     flight = _copy_flight_dir(compose, tmp_path)
     summary = json.loads((flight / "summary.json").read_text())
     texts = _statustexts(flight / "records" / "plant.tlog")
-    if any(t.startswith("failsafe: companion lost") for t in texts):
+    failsafe = any(t.startswith("failsafe: companion lost") for t in texts)
+    print(f"companion restarted: ground exit {code}, failsafe {failsafe}, end: {summary.get('end')}")
+    if failsafe:
         assert not summary["completed"] and "failsafe" in (summary.get("end") or ""), summary.get("end")
         assert code != 0
     else:  # the restart beat COM_OF_LOSS_T: the flight went on, and in lockstep it is the clean flight
         assert code == 0 and summary["completed"], (code, summary.get("end"))
-        assert summary["rms_position_error_m"] == pytest.approx(in_process["rms_position_error_m"],
-                                                                abs=RMS_AGREEMENT_M)
+        _assert_same_flight(summary, in_process)
