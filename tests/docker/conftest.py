@@ -20,11 +20,6 @@ ENGINE_TIMEOUT_S = 600.0  # apt-get install of docker.io/docker-compose/debootst
 BUILD_TIMEOUT_S = 1200.0  # two debootstraps, the wheelhouse and the project image on a fresh machine
 
 
-def pytest_configure(config: pytest.Config) -> None:
-    config.addinivalue_line("markers", "compose_flight: flies the stack through docker compose (plant, companion, "
-                                       "ground, broker), with faults injected; about 30-40 s each")
-
-
 # A session fixture whose setup failed is set up again for every test that asks for it: remember the failure,
 # so that a missing engine costs one attempt, not one per test.
 _FAILED: dict[str, str] = {}
