@@ -131,8 +131,9 @@ def test_relaxed_yaw_holds_hover_at_gamma_08():
     assert err.max() < 0.05
     assert np.degrees(np.abs(d.x[late][:, [0, 2]])).max() < 2.0
     # It spins at the steady rate where the drag -k psi'|psi'| balances the yaw moment 2 d (c - w) of the
-    # relaxed hover with c = the estimated cap less the margin (hand value for c = 156.6: w = 642.3, r = -7.51).
-    cap = s["aftc"]["detected"]["cap_w2"] - load_aftc_config().cap_margin_w2
+    # relaxed hover with c = the estimated cap less the margin (hand value for c = 158.8: w = 640.1, r = -7.48).
+    est = s["aftc"]["detected"]["cap_w2"]
+    cap = est - load_aftc_config().cap_margin_w2 * math.sqrt(est / 800.0)  # the margin scales with w
     rh = relaxed_hover(PHYSICAL, 0.8, cap=cap)
     assert rh.steady_spin == pytest.approx(-math.sqrt(2 * PHYSICAL.d * (rh.w - cap) / PHYSICAL.kfaz))
     assert np.mean(d.x[late, 5]) == pytest.approx(rh.steady_spin, rel=0.01)

@@ -14,7 +14,8 @@ fdi:
   residual_debounce_s: 0.004
   residual_tau_s: 0.004      # low-pass time constant of the residual (one control period)
 reconfiguration:
-  cap_margin_w2: 4           # allocate the faulty motor up to (estimated cap - margin): ESC rpm quantisation ~ +-3
+  cap_margin_w2: 4           # allocate the faulty motor up to (estimated cap - margin * sqrt(cap / [w^2]max)): the
+                             # ESC rpm step is fixed in w, so its w^2 error (2 w dw, +-3 at full speed) shrinks with w
   yaw_margin: 0.1            # give yaw up when the estimated cap < (1 + margin) m g / (4 b)
   yaw_lead_s: 0.02           # Eq. (4) uses psi + dpsi * lead (the saturation filter's lag, 1 / tau)
   max_tilt_rad: 0.35         # largest tilt the position loops may ask for in the active modes

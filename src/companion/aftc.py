@@ -163,12 +163,16 @@ def esc_fresh(t: float, esc_period_us: float) -> float:
 
 @kernel
 def motor_caps(ast: np.ndarray, aft: np.ndarray, caps: np.ndarray) -> None:
-    """The limits the allocation respects: [w^2]max, the faulty motor's estimated cap less the margin."""
+    """The limits the allocation respects: [w^2]max, the faulty motor's estimated cap less the margin.
+
+    The margin is given at [w^2]max and scales with w = sqrt(w^2): the ESC's rpm quantisation is a fixed step in w,
+    so its error in w^2 (2 w dw) shrinks with the speed (0.3 units at w^2 = 8 against 3 at 800)."""
     for i in range(4):
         caps[i] = aft[AP_W2MAX]
     m = int(ast[S_MOTOR])
     if m > 0:
-        c = ast[S_CAP] - aft[AP_CAP_MARGIN]
+        est = ast[S_CAP] if ast[S_CAP] > 0.0 else 0.0
+        c = est - aft[AP_CAP_MARGIN] * math.sqrt(est / aft[AP_W2MAX])
         caps[m - 1] = c if c > 0.0 else 0.0
 
 

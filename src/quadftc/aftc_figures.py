@@ -17,7 +17,7 @@ from quadftc.scenario import Scenario
 from quadftc.simulate import simulate
 from sitl_plant.fault import Fault
 
-CASES = (("physical", 0.9, 60.0), ("physical", 0.98, 60.0), ("physical", 0.99, 60.0), ("paper", 0.6, 12.0))
+CASES = (("physical", 0.9, 60.0), ("physical", 0.985, 60.0), ("physical", 0.99, 60.0), ("paper", 0.6, 12.0))
 
 
 def plot_case(airframe: str, gamma: float, duration: float, path: Path) -> dict:
