@@ -66,11 +66,14 @@ class Child:
         lines = [ln for ln in self.log_text().splitlines() if ln.strip()]
         return lines[-1].strip() if lines else "(no output)"
 
-    def stop(self, timeout_s: float = TERM_TIMEOUT_S) -> int:
-        """SIGTERM, wait up to ``timeout_s``, then SIGKILL; returns the exit code (negative: killed by signal)."""
+    def stop(self, timeout_s: float = TERM_TIMEOUT_S, term: bool = True) -> int:
+        """SIGTERM (unless already sent: a second one could land after the daemon has put back the default
+        handler, mid-shutdown), wait up to ``timeout_s``, then SIGKILL; returns the exit code (negative: killed
+        by a signal)."""
         if self.popen.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                self.popen.send_signal(signal.SIGTERM)
+            if term:
+                with contextlib.suppress(ProcessLookupError):
+                    self.popen.send_signal(signal.SIGTERM)
             try:
                 self.popen.wait(timeout_s)
             except subprocess.TimeoutExpired:
@@ -131,7 +134,7 @@ class Children:
                     c.popen.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + timeout_s
         for c in reversed(self.children):
-            codes[c.name] = c.stop(max(0.1, deadline - time.monotonic()))
+            codes[c.name] = c.stop(max(0.1, deadline - time.monotonic()), term=False)
         return codes
 
 

@@ -7,13 +7,47 @@ under a debugger. numba is optional; without it every kernel runs interpreted.
 
 from __future__ import annotations
 
+import hashlib
 import os
+import shutil
+import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 _WANT_JIT = os.environ.get("QUADFTC_JIT", "1") not in ("0", "false", "no")
+
+
+def _source_hash() -> str:
+    """A hash of every source file of the four packages. numba's on-disk cache is keyed on the file that holds a
+    kernel, not on the kernels it calls from other files, so an edited callee would leave callers stale."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for path in sorted(root.glob("*/*.py")):
+        h.update(path.relative_to(root).as_posix().encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _use_versioned_cache() -> None:
+    if "NUMBA_CACHE_DIR" in os.environ:  # set on purpose (e.g. the Docker image, compiled at build time)
+        return
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "quadftc" / "numba"
+    here = base / _source_hash()
+    try:
+        here.mkdir(parents=True, exist_ok=True)
+        for old in base.iterdir():  # caches of other versions of the sources are dead weight
+            if old != here and old.is_dir() and time.time() - old.stat().st_mtime > 3600:
+                shutil.rmtree(old, ignore_errors=True)
+    except OSError:
+        return  # numba falls back to its own locations
+    os.environ["NUMBA_CACHE_DIR"] = str(here)
+
+
+if _WANT_JIT:
+    _use_versioned_cache()
 
 try:  # pragma: no cover - depends on the environment
     if not _WANT_JIT:
