@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from quadrotor.esc import esc_rpm
 from quadrotor.wire import HilFields, encode_hil, encode_standard_into
 from sitl_plant.mav import mavlink as mav
 
@@ -219,7 +220,7 @@ class Builders:
 
     def esc_telemetry(self) -> Any:
         v = self.ap.vehicle
-        rpm = [min(65535, round(math.sqrt(max(0.0, w2)) * 60.0 / (2.0 * math.pi))) for w2 in v.w2_applied.tolist()]
+        rpm = [int(esc_rpm(w2)) for w2 in v.w2_applied.tolist()]
         return M.MAVLink_esc_telemetry_1_to_4_message([0] * 4, [0] * 4, [0] * 4, [0] * 4, rpm, [0] * 4)
 
     def actuator_output_status(self) -> Any:
