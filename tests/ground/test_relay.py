@@ -13,9 +13,11 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from ground_stack import compare_with_simulate, env, free_udp_port
 
+from quadftc.flight_data import COLUMNS, FlightData
 from quadftc.relay import DIRECTIONS, LinkFaults, Relay, RelayConfig, decide, uniforms
 
 TIMEOUT_S = 20.0
@@ -275,7 +277,8 @@ FLY_TIMEOUT_S = 240.0
 
 
 def _fly_through_relay(tracker, tmp_path: Path, name: str, relay_args: list[str], realtime: bool = False,
-                       resend_ms: str = "5", link_timeout: tuple[str, ...] = ("--link-timeout", "10")) -> dict:
+                       resend_ms: str = "5", link_timeout: tuple[str, ...] = ("--link-timeout", "10"),
+                       plant_extra: list[str] | None = None) -> dict:
     """Relay, plant (companion link to the relay), companion (behind the relay), then ``quadftc fly --connect`` as
     the ground station with both records. Returns the summary, the plant record's bytes, the relay's counts."""
     d = tmp_path / name
@@ -297,7 +300,7 @@ def _fly_through_relay(tracker, tmp_path: Path, name: str, relay_args: list[str]
                                 f"127.0.0.1:{comp_port}", "--stats", str(stats), *relay_args])
     _wait_text(d / "relay.log", "listening on", relay, TIMEOUT_S)
     start("plant.log", ["sitl_plant", "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--companion",
-                        f"udpout:127.0.0.1:{relay_port}", "--record", str(rec_p), *clock])
+                        f"udpout:127.0.0.1:{relay_port}", "--record", str(rec_p), *clock, *(plant_extra or [])])
     # the companion calls the vehicle lost after --link-timeout without a heartbeat (3 s by default) and then starts
     # the mission over with a reset controller; at 20 % loss three heartbeats in a row (one per wall second while
     # lockstep is slower than real time) are lost often enough to see it in a 40 s run (docs/relay.md)
@@ -314,6 +317,7 @@ def _fly_through_relay(tracker, tmp_path: Path, name: str, relay_args: list[str]
     assert relay.wait(TIMEOUT_S) == 0
     summary = json.loads((out / "summary.json").read_text())
     return {"summary": summary, "argv": argv, "out": out, "plant_record": rec_p.read_bytes(),
+            "companion_record": rec_c.read_bytes(),
             "relay": json.loads(stats.read_text()), "fly_wall_s": r.wall_s}
 
 
@@ -348,3 +352,54 @@ def test_lockstep_flights_through_a_lossy_link_are_the_clean_flight(tracker, tmp
             assert binomial_ok(c["dropped"], c["received"], p_drop)
             assert c["duplicated"] > 0 and c["reordered"] + c["reorder_expired"] > 0
     assert flights["0"]["relay"]["p2c"]["dropped"] == 0
+
+
+def _tracking(out: Path, ref: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t, position, reference position) of a flight directory; ``ref`` replaces the reference (the companion's record
+    has no row for a period whose state was lost, the reference is a function of t alone)."""
+    t = FlightData.load_csv(out / "flight.csv").table()
+    pos = t[:, [COLUMNS.index(k) for k in ("x", "y", "z")]]
+    return t[:, 0], pos, t[:, [COLUMNS.index(k) for k in ("x_ref", "y_ref", "z_ref")]] if ref is None else ref
+
+
+def _rms(e: np.ndarray) -> float:
+    e = e[np.isfinite(e)]
+    return float(np.sqrt(np.mean(e**2)))
+
+
+@pytest.mark.processes
+def test_a_real_time_flight_through_a_5_percent_lossy_link_completes_close_to_the_clean_one(tracker, tmp_path):
+    """Real time: a lost state or answer is a period the plant flies on the held command. The flight completes and,
+    once the companion flies, tracks as the clean real-time flight does (bounds and figures in docs/relay.md).
+
+    The companion starts flying at the first HEARTBEAT saying AUTO.MISSION (1 Hz); when the relay drops it (seed 1
+    does), the companion takes over one heartbeat later, ~0.99 s into the mission, just inside the plant's default
+    1 s companion-loss timeout. Both flights here get --loss-timeout 2 so that race does not decide the test."""
+    rt = ["--loss-timeout", "2"]
+    clean = _fly_through_relay(tracker, tmp_path, "clean", LOSSY["0"], realtime=True, link_timeout=(), plant_extra=rt)
+    lossy = _fly_through_relay(tracker, tmp_path, "loss5", LOSSY["5"], realtime=True, link_timeout=(), plant_extra=rt)
+    for f in (clean, lossy):
+        s = f["summary"]
+        assert s["completed"] is True and s["flown_s"] == float(MISSION_S) and s["clock"] == "real time", s.get("end")
+    assert lossy["relay"]["p2c"]["dropped"] > 0 and lossy["relay"]["c2p"]["dropped"] > 0
+    t, pos_c, ref = _tracking(clean["out"])
+    t_l, pos_l, _ = _tracking(lossy["out"], ref)
+    assert np.array_equal(t, t_l)  # both judged over the same periods
+    first = {k: float(f["companion_record"].splitlines()[1].split(b",")[0]) / 1e6 for k, f in (("clean", clean),
+                                                                                                ("loss5", lossy))}
+    err_c, err_l = np.linalg.norm(pos_c - ref, axis=1), np.linalg.norm(pos_l - ref, axis=1)
+    late = t >= 4.0
+    figures = {"first_command_s": first, "rms_m": (clean["summary"]["rms_position_error_m"],
+                                                   lossy["summary"]["rms_position_error_m"]),
+               "max_m": (clean["summary"]["max_position_error_m"], lossy["summary"]["max_position_error_m"]),
+               "rms_after_4s_m": (_rms(err_c[late]), _rms(err_l[late])),
+               "max_path_difference_after_8s_m": float(np.nanmax(np.linalg.norm(pos_c - pos_l, axis=1)[t >= 8.0]))}
+    print("real time through the relay:", figures)
+    assert first["clean"] < 0.1  # the clean link: the companion flies from the first periods
+    assert first["loss5"] < 1.1  # at worst one lost heartbeat (1 Hz) late
+    # a start up to one heartbeat late on the ramped square costs up to ~0.26 m (measured): bounded, not hidden
+    assert lossy["summary"]["rms_position_error_m"] <= 0.12 and lossy["summary"]["max_position_error_m"] <= 0.35
+    # once flying, 5 % loss (~1 period in 20 on the held command) changes the tracking by millimetres (measured
+    # +4.5 mm RMS after 4 s, paths 1 cm apart after 8 s)
+    assert figures["rms_after_4s_m"][1] <= figures["rms_after_4s_m"][0] + 0.015
+    assert figures["max_path_difference_after_8s_m"] <= 0.03
