@@ -16,6 +16,7 @@ import numpy as np
 
 from quadrotor.jit import kernel
 from sitl_plant.crash import CRASH_POSITION, CRASH_REASONS, physical_crash
+from sitl_plant.physics import TAKEOFF_HEIGHT_M
 
 (A_ROWS, A_SUM_E2, A_MAX_E, A_MAX_TILT, A_FINAL_E, A_CRASH, A_CRASH_T, A_YAW_LOST_T, A_TAKEN_OFF, A_END_T) = range(10)
 A_MOTOR_SAT = 10  # 4 counters: commanded w^2 at or beyond the motor's cap (fault included), or at zero
@@ -30,18 +31,23 @@ def new_accumulator() -> np.ndarray:
 
 
 @kernel
-def verdict_row(acc: np.ndarray, t: float, x: np.ndarray, ref: np.ndarray, u_cmd: np.ndarray, w2_cmd: np.ndarray,
-                w2_cap: np.ndarray, lim: np.ndarray, crit: np.ndarray) -> None:
-    """Account one flown control period: true state ``x`` at time ``t`` against the reference ``ref``."""
-    if acc[A_CRASH] != 0.0:
-        return
-    if x[10] > 0.1:
+def _physical(acc: np.ndarray, t: float, x: np.ndarray, crit: np.ndarray) -> bool:
+    """Take-off and the plant's own criteria for state ``x`` at ``t``; True when it is a crash."""
+    if x[10] > TAKEOFF_HEIGHT_M:
         acc[A_TAKEN_OFF] = 1.0
+    acc[A_END_T] = t
     code = physical_crash(x, acc[A_TAKEN_OFF], crit)
     if code != 0:
         acc[A_CRASH] = code
         acc[A_CRASH_T] = t
-        acc[A_END_T] = t
+    return code != 0
+
+
+@kernel
+def verdict_row(acc: np.ndarray, t: float, x: np.ndarray, ref: np.ndarray, u_cmd: np.ndarray, w2_cmd: np.ndarray,
+                w2_cap: np.ndarray, lim: np.ndarray, crit: np.ndarray) -> None:
+    """Account one flown control period: true state ``x`` at time ``t`` against the reference ``ref``."""
+    if acc[A_CRASH] != 0.0 or _physical(acc, t, x, crit):
         return
     e = math.sqrt((x[6] - ref[0]) ** 2 + (x[8] - ref[1]) ** 2 + (x[10] - ref[2]) ** 2)
     acc[A_ROWS] += 1.0
@@ -68,15 +74,8 @@ def verdict_row(acc: np.ndarray, t: float, x: np.ndarray, ref: np.ndarray, u_cmd
 @kernel
 def verdict_end(acc: np.ndarray, t: float, x: np.ndarray, crit: np.ndarray) -> None:
     """Account the state at the end of the last period flown (a crash inside that period shows here)."""
-    if acc[A_CRASH] != 0.0:
-        return
-    if x[10] > 0.1:
-        acc[A_TAKEN_OFF] = 1.0
-    code = physical_crash(x, acc[A_TAKEN_OFF], crit)
-    if code != 0:
-        acc[A_CRASH] = code
-        acc[A_CRASH_T] = t
-    acc[A_END_T] = t
+    if acc[A_CRASH] == 0.0:
+        _physical(acc, t, x, crit)
 
 
 def verdict_fields(acc: np.ndarray, duration_s: float) -> dict[str, Any]:
