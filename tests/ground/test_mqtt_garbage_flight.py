@@ -14,7 +14,7 @@ import threading
 import time
 
 import pytest
-from ground_stack import compare_with_simulate, free_udp_port
+from ground_stack import compare_with_simulate
 
 from companion.commands import CommandError, parse_command
 
@@ -61,8 +61,7 @@ def _mutations(rng: random.Random, n: int) -> list[bytes]:
 
 @pytest.fixture
 def broker(tmp_path):
-    port = free_udp_port()  # a free loopback port number; TCP's is free too in practice, checked by the wait below
-    with socket.socket() as s:
+    with socket.socket() as s:  # a free loopback TCP port for the broker
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     conf = tmp_path / "mosquitto.conf"
