@@ -254,16 +254,17 @@ class Companion:
         task.add_done_callback(self._tasks.discard)
 
     # ------------------------------------------------------------------------------------------------ events
-    def event(self, name: str, **fields: Any) -> None:
+    def event(self, kind: str, /, **fields: Any) -> None:
+        # positional-only: events carry a field called "name" (param_value)
         st = self.last_state
-        payload = {"event": name, "t": st.t if st is not None else None, "wall_time": time.time(), **fields}
-        level = logging.WARNING if name in ("error", "crash", "failsafe") else logging.INFO
-        log.log(level, "event %s %s", name, {k: v for k, v in fields.items()})
+        payload = {"event": kind, "t": st.t if st is not None else None, "wall_time": time.time(), **fields}
+        level = logging.WARNING if kind in ("error", "crash", "failsafe") else logging.INFO
+        log.log(level, "event %s %s", kind, {k: v for k, v in fields.items()})
         if self.mqtt is not None:
             try:
                 self.mqtt.publish_event(payload)
             except (TypeError, ValueError):  # a non-finite number: publish what can be published
-                self.mqtt.publish_event({"event": name, "wall_time": time.time(), "detail": repr(fields)})
+                self.mqtt.publish_event({"event": kind, "wall_time": time.time(), "detail": repr(fields)})
 
     # ------------------------------------------------------------------------------------------------ MAVLink in
     def _on_message(self, msg: Any, t_recv: float) -> None:

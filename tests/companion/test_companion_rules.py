@@ -148,3 +148,18 @@ def test_each_mission_starts_the_record_anew(tmp_path):
             r.record_pending()  # as the daemon does once the answer is sent
     t, v = read_record(tmp_path / "c.csv")
     assert t.tolist() == [0, 4000] and v.shape == (2, 24)
+
+
+def test_an_event_may_carry_a_field_called_name():
+    from companion.daemon import Companion
+
+    seen = []
+
+    class Fake:
+        last_state = None
+        mqtt = None
+
+    d = Fake()
+    d.mqtt = type("M", (), {"publish_event": lambda self, p: seen.append(p)})()
+    Companion.event(d, "param_value", name="SIM_FAULT_GAMMA", value=0.3)
+    assert seen[0]["event"] == "param_value" and seen[0]["name"] == "SIM_FAULT_GAMMA" and seen[0]["value"] == 0.3
