@@ -138,3 +138,24 @@ def compare_with_simulate(flight_dir: Path, argv: list[str]) -> None:
         if ref.summary[k] != summary.get(k):
             problems.append(f"summary[{k!r}] differs from simulate's")
     assert not problems, "the stack flight is not simulate's:\n- " + "\n- ".join(problems)
+
+
+def wait_log(path, text: str, proc, timeout: float) -> None:
+    """Wait (bounded) until ``text`` shows in the log file of the running process ``proc``."""
+    deadline = time.monotonic() + timeout
+    while text not in (path.read_text(errors="replace") if path.exists() else ""):
+        assert proc.poll() is None, f"exited with {proc.returncode}: {path.read_text()[-2000:]}"
+        assert time.monotonic() < deadline, f"no {text!r} within {timeout} s: {path.read_text()[-2000:]}"
+        time.sleep(0.05)
+
+
+def starter(tracker, tmp_path):
+    """A function that starts ``python -m <args>`` logging to tmp_path/<name>.log, killed by ``tracker``."""
+    def start(name: str, args: list[str]) -> subprocess.Popen[bytes]:
+        log = (tmp_path / f"{name}.log").open("w")
+        p = subprocess.Popen([sys.executable, "-m", *args], env=env(), stdout=log, stderr=subprocess.STDOUT)
+        log.close()
+        tracker.procs.append(p)  # killed by the fixture whatever happens
+        return p
+
+    return start

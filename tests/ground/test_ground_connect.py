@@ -4,44 +4,22 @@ their ground station, judged from their record files."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-import time
 
 import pytest
-from ground_stack import compare_with_simulate, env, free_udp_port
+from ground_stack import compare_with_simulate, free_udp_port, starter, wait_log
 
 pytestmark = pytest.mark.processes
-
-
-def _wait_log(path, text: str, proc, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while text not in (path.read_text(errors="replace") if path.exists() else ""):
-        assert proc.poll() is None, f"exited with {proc.returncode}: {path.read_text()[-2000:]}"
-        assert time.monotonic() < deadline, f"no {text!r} within {timeout} s: {path.read_text()[-2000:]}"
-        time.sleep(0.05)
-
-
-def _starter(tracker, tmp_path):
-    def start(name: str, args: list[str]) -> subprocess.Popen[bytes]:
-        log = (tmp_path / f"{name}.log").open("w")
-        p = subprocess.Popen([sys.executable, "-m", *args], env=env(), stdout=log, stderr=subprocess.STDOUT)
-        log.close()
-        tracker.procs.append(p)  # killed by the fixture whatever happens
-        return p
-
-    return start
 
 
 def test_fly_connects_to_a_stack_started_by_hand(tracker, tmp_path):
     gcs, comp, listen = free_udp_port(), free_udp_port(), free_udp_port()
     rec_p, rec_c = tmp_path / "plant.csv", tmp_path / "companion.csv"
-    start = _starter(tracker, tmp_path)
+    start = starter(tracker, tmp_path)
     plant = start("plant", ["sitl_plant", "--gcs", f"udpout:127.0.0.1:{gcs}", "--companion",
                             f"udpout:127.0.0.1:{comp}", "--gcs-listen", f"udpin:127.0.0.1:{listen}", "--record",
                             str(rec_p)])
     companion = start("companion", ["companion", "--connect", f"udpin:127.0.0.1:{comp}", "--record", str(rec_c)])
-    _wait_log(tmp_path / "companion.log", "event connected", companion, 30)
+    wait_log(tmp_path / "companion.log", "event connected", companion, 30)
     argv = ["--duration", "10"]
     out = tmp_path / "fly"
     r = tracker.quadftc(["fly", *argv, "--connect", f"udpin:127.0.0.1:{gcs}", "--plant-record", str(rec_p),
@@ -68,10 +46,10 @@ def test_fly_connects_to_a_stack_started_by_hand(tracker, tmp_path):
 
 def test_fly_connect_without_records_reports_the_telemetry_verdict(tracker, tmp_path):
     gcs, comp = free_udp_port(), free_udp_port()
-    start = _starter(tracker, tmp_path)
+    start = starter(tracker, tmp_path)
     start("plant", ["sitl_plant", "--gcs", f"udpout:127.0.0.1:{gcs}", "--companion", f"udpout:127.0.0.1:{comp}"])
     companion = start("companion", ["companion", "--connect", f"udpin:127.0.0.1:{comp}"])
-    _wait_log(tmp_path / "companion.log", "event connected", companion, 30)
+    wait_log(tmp_path / "companion.log", "event connected", companion, 30)
     out = tmp_path / "fly"
     r = tracker.quadftc(["fly", "--duration", "5", "--connect", f"udpin:127.0.0.1:{gcs}", "--out", str(out)])
     assert r.code == 0, r.stderr

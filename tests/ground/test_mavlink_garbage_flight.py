@@ -1,0 +1,135 @@
+"""Bad input on MAVLink during a flight (issue 6, item 5): while ``quadftc fly --connect`` flies the square in
+lockstep through a plant and a companion started by hand, a seeded, bounded burst of garbage and mutated
+frames hits each of the plant's three ports (the GCS link, the listening GCS port, the companion link). Nothing
+crashes and the flight is still ``quadftc simulate``'s, bit for bit."""
+
+from __future__ import annotations
+
+import os
+import random
+import socket
+import threading
+import time
+
+import pytest
+from ground_stack import compare_with_simulate, free_udp_port, starter, wait_log
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink
+
+pytestmark = pytest.mark.processes
+N_PER_PORT = 600
+SEED = 20261212
+AUTO_MISSION = (4 << 16) | (4 << 24)  # PX4 custom mode AUTO.MISSION
+
+
+def garbage(rng: random.Random, n: int) -> list[bytes]:
+    """Random bytes, truncated and bit-flipped real frames, MAVLink 1 and 2 start bytes with nonsense after them,
+    and well-formed frames from another system with random payloads — none of them a command to the vehicle."""
+    mav = mavlink.MAVLink(None, 77, 1)
+    samples = [m.pack(mav) for m in (
+        mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3),
+        mavlink.MAVLink_hil_actuator_controls_message(4000, [0.5] * 16, 129, 1),
+        mavlink.MAVLink_attitude_message(4, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0),
+        mavlink.MAVLink_param_request_read_message(1, 1, b"SIM_FAULT_GAMMA", -1),
+        mavlink.MAVLink_mission_request_list_message(1, 1, 0),
+    )]
+    out = []
+    for _ in range(n):
+        kind = rng.randrange(5)
+        if kind == 0:
+            d = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
+        elif kind == 1:
+            s = rng.choice(samples)
+            d = s[: rng.randrange(1, len(s))]
+        elif kind == 2:
+            s = bytearray(rng.choice(samples))
+            for _ in range(rng.randrange(1, 4)):
+                s[rng.randrange(len(s))] ^= 1 << rng.randrange(8)
+            d = bytes(s)
+        elif kind == 3:
+            d = bytes([rng.choice((0xFD, 0xFE))]) + bytes(rng.randrange(256) for _ in range(rng.randrange(0, 40)))
+        else:
+            d = b"".join(rng.choice(samples) for _ in range(rng.randrange(2, 6)))  # several frames, one datagram
+        out.append(d)
+    return out
+
+
+class Fuzzer:
+    """Receives the plant's GCS stream on ``gcs_port`` (so it knows that socket's address, and sees from the
+    HEARTBEAT when the mission runs) and then sends its garbage to it, to the listening port and to the companion
+    link, paced over about a second of wall time and bounded."""
+
+    def __init__(self, gcs_port: int, targets: list[tuple[str, int]]) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", gcs_port))
+        self.sock.settimeout(0.2)
+        self.targets = targets
+        self.sent = 0
+        self.finished_at = float("inf")
+        self.in_mission = False
+        self.done = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        deadline = time.monotonic() + 120.0
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        plant_gcs = None
+        while not self.in_mission and time.monotonic() < deadline:
+            try:
+                data, plant_gcs = self.sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            for m in parser.parse_buffer(data) or []:
+                if (m.get_type() == "HEARTBEAT" and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+                        and m.custom_mode == AUTO_MISSION):
+                    self.in_mission = True
+        rng = random.Random(SEED)
+        if not self.in_mission or plant_gcs is None:
+            self.done.set()
+            return
+        for addr in [plant_gcs, *self.targets]:
+            for i, d in enumerate(garbage(rng, N_PER_PORT)):
+                self.sock.sendto(d, addr)
+                self.sent += 1
+                if i % 10 == 9:
+                    time.sleep(0.005)  # loopback drops what a receive buffer cannot hold: pace the burst
+        self.finished_at = time.monotonic()
+        self.done.set()
+
+    def close(self) -> None:
+        self.thread.join(10.0)
+        self.sock.close()
+
+
+def test_garbage_frames_at_every_plant_port_during_a_flight_change_nothing(tracker, tmp_path):
+    gcs, comp, listen = free_udp_port(), free_udp_port(), free_udp_port()
+    rec_p, rec_c = tmp_path / "plant.csv", tmp_path / "companion.csv"
+    start = starter(tracker, tmp_path)
+    # the companion link listens on the plant's side, so its address is known to the fuzzer
+    plant = start("plant", ["sitl_plant", "--gcs", f"udpout:127.0.0.1:{gcs}", "--companion",
+                            f"udpin:127.0.0.1:{comp}", "--gcs-listen", f"udpin:127.0.0.1:{listen}", "--record",
+                            str(rec_p)])
+    fuzzer = Fuzzer(gcs, [("127.0.0.1", listen), ("127.0.0.1", comp)])
+    try:
+        companion = start("companion", ["companion", "--connect", f"udpout:127.0.0.1:{comp}", "--record",
+                                        str(rec_c)])
+        wait_log(tmp_path / "companion.log", "event connected", companion, 30)
+        argv = ["--duration", "12"]
+        out = tmp_path / "fly"
+        r = tracker.quadftc(["fly", *argv, "--connect", f"udpout:127.0.0.1:{listen}", "--plant-record", str(rec_p),
+                             "--companion-record", str(rec_c), "--out", str(out), "--no-plots", "--no-progress"])
+        fly_ended = time.monotonic()
+        assert fuzzer.done.wait(60.0)
+    finally:
+        fuzzer.close()
+    assert fuzzer.in_mission, "the fuzzer never saw the mission running"
+    assert fuzzer.sent == 3 * N_PER_PORT
+    assert fuzzer.finished_at < fly_ended, "the burst outlasted the flight: lower N_PER_PORT or the pacing"
+    assert r.code == 0, r.stderr[-3000:]
+    assert plant.poll() is None and companion.poll() is None, "a daemon died under the garbage"
+    assert "Traceback" not in (tmp_path / "plant.log").read_text()
+    assert "Traceback" not in (tmp_path / "companion.log").read_text()
+    compare_with_simulate(out, argv)
