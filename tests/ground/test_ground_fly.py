@@ -80,7 +80,13 @@ def test_an_experiment_crash_ends_the_flight_as_simulate_judges_it(tracker, tmp_
     assert_children_gone(out)
     s = json.loads((out / "summary.json").read_text())
     assert s["crash"] == {"time_s": 11.26, "reason": "position error beyond limit"}
-    assert "position error" in s["telemetry_crash_check"]
+    # The ground ends the flight on whichever it sees first: the position error in the 10 Hz telemetry, or (on a
+    # loaded machine, where lockstep outruns the ground's reading) the plant's own crash 0.47 s later. Either way
+    # the verdict is the record's.
+    if "telemetry_crash_check" in s:
+        assert "position error" in s["telemetry_crash_check"]
+    else:
+        assert s["plant_crash_report"].startswith("crash: ground impact at t=11.732")
     compare_with_simulate(out, argv)
 
 
