@@ -14,9 +14,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from quadrotor.airframe import Airframe
+from quadrotor.config_file import read_mapping
 from quadrotor.jit import kernel
 from quadrotor.resources import configs_dir
 
@@ -96,12 +96,7 @@ class AftcConfig:
 
 def load_aftc_config(path: str | Path | None = None) -> AftcConfig:
     p = Path(path) if path else configs_dir() / "controllers" / "aftc.yaml"
-    if not p.exists():
-        raise AftcConfigError(f"aftc file {str(p)!r} does not exist")
-    try:
-        raw = yaml.safe_load(p.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise AftcConfigError(f"aftc file {str(p)!r} is not valid YAML: {exc}") from exc
+    raw = read_mapping(p, "aftc", AftcConfigError)
     fdi = raw.get("fdi", {}) or {}
     rec = raw.get("reconfiguration", {}) or {}
     att = raw.get("attitude", {}) or {}

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
+from quadrotor.config_file import read_mapping
 from quadrotor.resources import configs_dir
 
 CHANNELS = ("x", "y", "z", "phi", "theta", "psi")
@@ -20,15 +20,7 @@ class GainsError(ValueError):
 
 
 def _read(path: Path) -> dict:
-    if not path.exists():
-        raise GainsError(f"gains file {str(path)!r} does not exist")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise GainsError(f"gains file {str(path)!r} is not valid YAML: {exc}") from exc
-    if not isinstance(data, dict):
-        raise GainsError(f"gains file {str(path)!r} must hold a mapping")
-    return data
+    return read_mapping(path, "gains", GainsError)
 
 
 def _number(where: str, v: object) -> float:

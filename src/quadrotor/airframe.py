@@ -11,8 +11,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
-import yaml
-
+from quadrotor.config_file import read_mapping
 from quadrotor.resources import configs_dir
 
 DRAG_MODES = ("as-printed", "abs")
@@ -118,15 +117,7 @@ def load_airframe(name_or_path: str | Path) -> Airframe:
                 f"airframe {str(name_or_path)!r} is neither a preset nor a file; presets: {', '.join(preset_names())}"
             )
         path = candidate
-    if not path.exists():
-        raise AirframeError(f"airframe file {str(path)!r} does not exist")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise AirframeError(f"airframe file {str(path)!r} is not valid YAML: {exc}") from exc
-    if not isinstance(raw, dict):
-        raise AirframeError(f"airframe file {str(path)!r} must hold a mapping of key: value")
-    return airframe_from_dict(raw, default_name=path.stem)
+    return airframe_from_dict(read_mapping(path, "airframe", AirframeError), default_name=path.stem)
 
 
 def airframe_from_dict(raw: dict[str, Any], default_name: str = "custom") -> Airframe:
