@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import threading
 import time
-from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -24,15 +23,6 @@ from quadrotor.geodetic import Home
 from quadrotor.mission import items_from_points
 
 pytestmark = pytest.mark.processes
-
-
-@pytest.fixture
-def procs(tmp_path) -> Iterator[Processes]:
-    p = Processes(tmp_path)
-    try:
-        yield p
-    finally:
-        p.close()
 
 
 def assert_matches_in_process(plant_csv, companion_csv, source="standard", law="cismc", items=None):

@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Iterator
 
 import numpy as np
 import pytest
 from companion_stack import (
-    Processes,
     Subscriber,
     free_tcp_port,
     in_process_flight,
@@ -23,15 +21,6 @@ from sitl_plant.fault import Fault
 pytestmark = [pytest.mark.processes, pytest.mark.broker]
 TELEMETRY_KEYS = {"t", "t_us", "wall_time", "position", "velocity", "attitude", "rates", "reference", "u_cmd", "u",
                   "w2", "w2_normalised", "fault", "controller", "armed", "flying", "mission", "loop"}
-
-
-@pytest.fixture
-def procs(tmp_path) -> Iterator[Processes]:
-    p = Processes(tmp_path)
-    try:
-        yield p
-    finally:
-        p.close()
 
 
 def test_telemetry_commands_fault_and_a_broker_restart_leave_the_flight_bit_identical(procs):
