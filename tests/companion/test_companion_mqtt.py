@@ -40,10 +40,11 @@ def test_telemetry_commands_fault_and_a_broker_restart_leave_the_flight_bit_iden
                  "three error events")
         f.start_mission()
         f.fly_until(0.5)
-        sub.publish("quadftc/1/cmd", json.dumps({"cmd": "inject_fault", "motor": 1, "gamma": 0.3, "onset_s": 10.0,
+        # onset well after the command: lockstep outruns the wall clock, and the confirmation takes wall time
+        sub.publish("quadftc/1/cmd", json.dumps({"cmd": "inject_fault", "motor": 1, "gamma": 0.3, "onset_s": 20.0,
                                                  "id": "f1"}))
         done = sub.wait(lambda: sub.events("fault_injected"), 10.0, "fault_injected")[0]
-        assert done["id"] == "f1" and done["t"] < 10.0  # confirmed by the plant before the onset
+        assert done["id"] == "f1" and done["t"] < 20.0  # confirmed by the plant before the onset
         assert done["params"]["SIM_FAULT_MOT"] == 1.0 and done["params"]["SIM_FAULT_GAMMA"] == float(np.float32(0.3))
         f.fly_until(3.0)
         broker.kill()  # the broker dies mid-flight
@@ -56,16 +57,16 @@ def test_telemetry_commands_fault_and_a_broker_restart_leave_the_flight_bit_iden
     finally:
         f.gcs.close()
         sub.close()
-    # the fault reached the plant: motor 1 capped at (1 - gamma) w2max from t = 10 s on
+    # the fault reached the plant: motor 1 capped at (1 - gamma) w2max from t = 20 s on
     header, rec, _ = read_plant_record(f.plant_record)
     cap1 = rec[:, header.index("w2_cap_1")]
     t = rec[:, 0] * 1e-6
-    assert (cap1[t < 10.0] == 800.0).all()
-    assert (cap1[t >= 10.0] == (1.0 - float(np.float32(0.3))) * 800.0).all()
+    assert (cap1[t < 20.0] == 800.0).all()
+    assert (cap1[t >= 20.0] == (1.0 - float(np.float32(0.3))) * 800.0).all()
     assert any("fault: motor 1 hard-over" in e["text"] for e in sub.events("fault_onset"))
     # and the whole flight equals the in-process loop with that fault, the broker outage notwithstanding
     n = len(rec)
-    xs, w2s, _, _ = in_process_flight(n, fault=Fault.hard_over(1, float(np.float32(0.3)), 10.0))
+    xs, w2s, _, _ = in_process_flight(n, fault=Fault.hard_over(1, float(np.float32(0.3)), 20.0))
     np.testing.assert_array_equal(rec[:, 1:13], xs)
     np.testing.assert_array_equal(rec[:, 13:17], w2s)
     stats = json.loads(f.stats_path.read_text())
@@ -78,7 +79,7 @@ def test_telemetry_commands_fault_and_a_broker_restart_leave_the_flight_bit_iden
         assert len(p["position"]) == 3 and len(p["w2"]) == 4 and len(p["u"]) == 4
     flying = [p for p in tel if p["flying"]]
     assert flying and all(p["controller"]["law"] == "cismc" for p in flying)
-    late = [p for p in flying if p["t"] > 12.0]
+    late = [p for p in flying if p["t"] > 22.0]
     assert late and late[-1]["fault"]["active"] and late[-1]["fault"]["motor"] == 1
     times = [t for t, _ in sub.of("/telemetry")]
     span = times[-1] - times[0]
