@@ -28,6 +28,19 @@ def _crash_line(ax: Any, summary: dict[str, Any], color: str = "k") -> None:
         ax.axvline(summary["crash"]["time_s"], color=color, ls="--", lw=0.8)
 
 
+def _mark(ax: Any, summary: dict[str, Any]) -> None:
+    _fault_line(ax, summary)
+    _crash_line(ax, summary)
+    ax.grid(alpha=0.3)
+
+
+def _save(fig: Any, path: Path, title: str) -> None:
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def plot_states(data: FlightData, summary: dict[str, Any], path: Path) -> None:
     fig, axes = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
     t, x = data.t, data.x
@@ -44,16 +57,11 @@ def plot_states(data: FlightData, summary: dict[str, Any], path: Path) -> None:
             ax.plot(t, np.degrees(data.ref[:, 9]), "k--", lw=0.9)
         ax.set_ylabel(name)
     for ax in axes.flat:
-        _fault_line(ax, summary)
-        _crash_line(ax, summary)
-        ax.grid(alpha=0.3)
+        _mark(ax, summary)
     axes[0, 0].legend(loc="best", fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
-    fig.suptitle(_title(summary, "states"))
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path, _title(summary, "states"))
 
 
 def plot_inputs(data: FlightData, summary: dict[str, Any], path: Path) -> None:
@@ -70,15 +78,10 @@ def plot_inputs(data: FlightData, summary: dict[str, Any], path: Path) -> None:
         top = max(np.max(np.abs(finite)) if finite.size else 0.0, 1e-6)
         ax.set_ylim(-min(1.2 * top, 1.2 * span) if lim["lo"][i] < 0 else -0.05 * span, min(1.2 * top, 1.2 * span))
         ax.set_ylabel(name)
-        _fault_line(ax, summary)
-        _crash_line(ax, summary)
-        ax.grid(alpha=0.3)
+        _mark(ax, summary)
     axes[0].legend(loc="best", fontsize=8)
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle(_title(summary, "control inputs"))
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path, _title(summary, "control inputs"))
 
 
 def plot_motors(data: FlightData, summary: dict[str, Any], path: Path) -> None:
@@ -89,15 +92,10 @@ def plot_motors(data: FlightData, summary: dict[str, Any], path: Path) -> None:
         ax.plot(data.t, data.w2_cap[:, i], "r:", lw=0.9, label="limit")
         ax.set_ylabel(f"w{i + 1}^2")
         ax.set_ylim(-20, summary["settings"]["airframe"]["w2_max"] * 1.08)
-        _fault_line(ax, summary)
-        _crash_line(ax, summary)
-        ax.grid(alpha=0.3)
+        _mark(ax, summary)
     axes[0].legend(loc="best", fontsize=8)
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle(_title(summary, "motor w^2 (paper units)"))
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path, _title(summary, "motor w^2 (paper units)"))
 
 
 def plot_flight(data: FlightData, summary: dict[str, Any], out_dir: Path) -> list[Path]:
@@ -137,10 +135,7 @@ def plot_comparison(flights: list[tuple[FlightData, dict[str, Any]]], path: Path
     ax3.set_aspect("equal", adjustable="datalim")
     ax3.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path, title)
 
 
 def plot_survival(results: dict[str, dict[str, Any]], path: Path, title: str, hover_bound: float | None) -> None:
@@ -163,10 +158,7 @@ def plot_survival(results: dict[str, dict[str, Any]], path: Path, title: str, ho
     a1.legend(fontsize=8)
     a2.set_ylabel("RMS position error [m]")
     a2.set_xlabel("gamma (motor w^2 cap = (1 - gamma) w2max)")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path, title)
 
 
 def _title(summary: dict[str, Any], what: str) -> str:
