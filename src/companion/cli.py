@@ -54,6 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="home for the mission's lat/lon, degrees and metres AMSL [47.397742,8.545594,488]")
     g.add_argument("--link-timeout", type=float, default=3.0, metavar="S",
                    help="no vehicle heartbeat for this long = vehicle lost [3]")
+    g.add_argument("--poll", type=float, default=2.0, metavar="MS",
+                   help="lockstep: after each answer, read the link without sleeping for up to this long while "
+                        "the vehicle answers that fast (saves the ~40 us wake-up per datagram); 0 = never [2]")
     g = p.add_argument_group("MQTT (optional; the vehicle flies without a broker)")
     g.add_argument("--mqtt", default=None, metavar="URL", help="broker: mqtt://[user:pass@]host[:port] or mqtts://")
     g.add_argument("--mqtt-ca", default=None, metavar="PATH", help="CA certificate file (turns TLS on)")
@@ -86,7 +89,8 @@ def config_from_args(a: argparse.Namespace) -> CompanionConfig:
     return CompanionConfig(connect=a.connect, controller=ctl, airframe=a.airframe, state_source=a.state_source,
                            target_system=a.target_system, target_component=a.target_component, home=home,
                            rate_hz=a.rate, record=a.record, stats_path=a.stats, mqtt=mqtt,
-                           telemetry_rate_hz=a.telemetry_rate, link_timeout_s=a.link_timeout)
+                           telemetry_rate_hz=a.telemetry_rate, link_timeout_s=a.link_timeout,
+                           poll_s=a.poll / 1000.0)
 
 
 def main(argv: list[str] | None = None) -> int:

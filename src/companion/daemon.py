@@ -86,6 +86,9 @@ class CompanionConfig:
     mqtt: MqttConfig | None = None
     telemetry_rate_hz: float = 20.0
     link_timeout_s: float = 3.0
+    # Lockstep: after an answer, read the socket without sleeping for this long (see MavLink.poll_until); 0 = never.
+    # Only while states follow answers that fast, so a real-time flight (a state every period) never polls.
+    poll_s: float = 0.002
 
     def __post_init__(self) -> None:
         if self.state_source not in STATE_SOURCES:
@@ -104,6 +107,8 @@ class CompanionConfig:
                                        "allowed [0.1, 1000]")
         if not self.link_timeout_s > 0:
             raise CompanionConfigError(f"link timeout {self.link_timeout_s!r} s must be > 0")
+        if not (math.isfinite(self.poll_s) and 0.0 <= self.poll_s <= 0.1):
+            raise CompanionConfigError(f"poll time {self.poll_s * 1e3!r} ms is out of range; allowed [0, 100]")
 
     @property
     def period_us(self) -> int:
@@ -149,6 +154,7 @@ class Companion:
         # last state and what went back
         self.last_state: MeasuredState | None = None
         self._last_state_wall = 0.0
+        self._answered_at = -math.inf  # perf_counter of the last answer sent
         self.fault: dict[str, float] = {}
         self._param_waiters: dict[str, asyncio.Future[float]] = {}
         self._tasks: set[asyncio.Task[Any]] = set()
@@ -392,7 +398,13 @@ class Companion:
             return
         controls, mode = answer
         self._send_controls(state.t_us, controls, mode)
-        self.stats.add_answer(time.perf_counter() - t_recv)
+        t_sent = time.perf_counter()
+        self.stats.add_answer(t_sent - t_recv)
+        poll = self.cfg.poll_s
+        # poll for the next state only while states follow answers within the poll time (lockstep)
+        if poll > 0 and self.link is not None and t_recv - self._answered_at < poll:
+            self.link.poll_until(t_sent + poll)
+        self._answered_at = t_sent
         self.responder.record_pending()
         if mode:
             self._check_fault_detection()

@@ -48,6 +48,7 @@ class LinkStats:
     rx_datagrams: int = 0
     rx_messages: int = 0
     rx_bad: int = 0
+    rx_polled: int = 0  # datagrams read by poll_until rather than the event loop's wake-up
     tx_messages: int = 0
     tx_errors: int = 0
 
@@ -78,6 +79,8 @@ class MavLink:
         self.stats = LinkStats()
         self._transport: asyncio.DatagramTransport | None = None
         self._sock: socket.socket | None = None
+        self._poll_end = 0.0
+        self._polling = False
 
     async def __aenter__(self) -> MavLink:
         loop = asyncio.get_running_loop()
@@ -130,6 +133,36 @@ class MavLink:
                 self.on_message(msg, t_recv)
             except Exception:  # one message that cannot be handled must not cost the rest of the datagram
                 log.exception("error handling %s from %s", msg.get_type(), addr)
+
+    def poll_until(self, end: float) -> None:
+        """Read the socket on every turn of the event loop, without sleeping in epoll, until ``end`` (perf_counter).
+
+        A process asleep in epoll is woken tens of microseconds after its datagram arrives, which is most of a
+        lockstep period; while a turn of the loop has a callback ready, asyncio polls with a zero timeout instead.
+        Other tasks still run between turns. The datagram endpoint keeps reading too (whichever reads first wins).
+        """
+        self._poll_end = max(self._poll_end, end)
+        if not self._polling and self._sock is not None:
+            self._polling = True
+            asyncio.get_running_loop().call_soon(self._poll)
+
+    def _poll(self) -> None:
+        sock = self._sock
+        if sock is None or self._transport is None:
+            self._polling = False
+            return
+        try:
+            data, addr = sock.recvfrom(65535)
+        except OSError:  # nothing yet (BlockingIOError), or an ICMP error the endpoint reports itself
+            data = None
+        now = time.perf_counter()
+        if data is not None:
+            self.stats.rx_polled += 1
+            self._received(data, addr, now)
+        if now < self._poll_end:
+            asyncio.get_running_loop().call_soon(self._poll)
+        else:
+            self._polling = False
 
     def send(self, msg: Any) -> bool:
         """Pack and send one message to the vehicle; False if there is nowhere to send it yet."""

@@ -72,6 +72,10 @@ class PlantConfig:
     resend_timeout_s: float = 0.05
     loss_timeout_s: float = 1.0
     loss_action: int = LOSS_LAND
+    # Lockstep: after sending a state, poll the companion's socket this long before sleeping in select. A sleeping
+    # process is woken ~30-40 us after the datagram arrives on this VM (80 us per UDP round trip between two
+    # blocked processes, 16 us between two polling ones: benchmarks/bench_pingpong.py), which is most of the period.
+    poll_s: float = 0.002
 
 
 def _warm_up_kernels(airframe: Any, timing: Timing, home: Home) -> None:
@@ -567,6 +571,13 @@ class Autopilot:
         t = min(t, min(self._last_hb.values()) + 1.0)
         return max(0.0, t - now)
 
+    def _poll_companion(self, until: float) -> None:
+        """Lockstep: read the companion's socket without sleeping until its answer has come (or ``until``)."""
+        companion = self.companion
+        monotonic = time.monotonic
+        while self._awaiting and not self.stop and monotonic() < until:
+            self._drain(companion)
+
     def run(self) -> None:
         def _stop(signum: int, _frame: Any) -> None:
             log.info("signal %d: shutting down", signum)
@@ -581,6 +592,9 @@ class Autopilot:
         try:
             while not self.stop:
                 now = time.monotonic()
+                if self._awaiting and not self.self_paced and now - self._sent_at < self.cfg.poll_s:
+                    self._poll_companion(self._sent_at + self.cfg.poll_s)
+                    now = time.monotonic()
                 try:
                     ready, _, _ = select.select(list(fds), [], [], self._timeout(now))
                 except InterruptedError:

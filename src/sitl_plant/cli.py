@@ -56,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="RK4 rate, a whole multiple of the control rate, Hz [1000]")
     g.add_argument("--resend-timeout", type=float, default=50.0, metavar="MS",
                    help="lockstep: resend the state after this long without an answer, ms [50]")
+    g.add_argument("--poll", type=float, default=2.0, metavar="MS",
+                   help="lockstep: after sending a state, read the companion's socket without sleeping for up to "
+                        "this long (saves the ~40 us wake-up per datagram); 0 = always sleep in select [2]")
     g.add_argument("--loss-timeout", type=float, default=1.0, metavar="S",
                    help="initial COM_OF_LOSS_T: companion loss after this long without commands, s [1.0]")
     g.add_argument("--loss-action", default="land", choices=tuple(LOSS_ACTIONS),
@@ -82,6 +85,8 @@ def config_from_args(a: argparse.Namespace) -> PlantConfig:
         raise UsageError(f"--sysid {a.sysid} is out of range; allowed 1-255")
     if not (math.isfinite(a.resend_timeout) and 1.0 <= a.resend_timeout <= 10000.0):
         raise UsageError(f"--resend-timeout {a.resend_timeout!r} ms is out of range; allowed [1, 10000]")
+    if not (math.isfinite(a.poll) and 0.0 <= a.poll <= 100.0):
+        raise UsageError(f"--poll {a.poll!r} ms is out of range; allowed [0, 100]")
     if not (math.isfinite(a.loss_timeout) and 0.05 <= a.loss_timeout <= 60.0):
         raise UsageError(f"--loss-timeout {a.loss_timeout!r} s is out of range; allowed [0.05, 60]")
     try:
@@ -104,7 +109,7 @@ def config_from_args(a: argparse.Namespace) -> PlantConfig:
                        sysid=a.sysid, home=home, realtime=a.realtime, physics_rate_hz=a.physics_rate,
                        state_rate_hz=a.state_rate, tlog=a.tlog, record=a.record, signing_key=key,
                        resend_timeout_s=a.resend_timeout / 1000.0, loss_timeout_s=a.loss_timeout,
-                       loss_action=LOSS_ACTIONS[a.loss_action])
+                       loss_action=LOSS_ACTIONS[a.loss_action], poll_s=a.poll / 1000.0)
 
 
 def main(argv: list[str] | None = None) -> int:

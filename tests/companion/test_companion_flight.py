@@ -66,6 +66,8 @@ def test_square_through_the_processes_equals_the_in_process_loop(procs):
     stats = json.loads(f.stats_path.read_text())
     assert stats["loop"]["controller_updates"] >= n
     assert stats["loop"]["compute"]["median_us"] > 0
+    # lockstep: the companion reads nearly every state by polling after its answer, not by waking from epoll
+    assert stats["link"]["rx_polled"] >= 0.9 * n
     print(f"lockstep 42 s in {wall:.2f} s wall: real-time factor {42.0 / wall:.1f}")
 
 
@@ -231,6 +233,9 @@ def test_real_time_plant_is_flown_too(procs):
     assert len(rec) >= 990 and abs(rec[-1, header.index("z")] - 1.0) < 0.1
     stats = json.loads(f.stats_path.read_text())
     assert stats["loop"]["controller_updates"] >= 0.95 * len(rec)
+    # real time: a state every 4 ms, so the companion does not spin for it (only after a late period, when the
+    # plant catches up with states back to back)
+    assert stats["link"]["rx_polled"] <= 0.01 * len(rec)
     assert not any(s.startswith(("crash", "failsafe")) for s in f.gcs.statustexts)
 
 
