@@ -3,8 +3,9 @@
     .venv/bin/python benchmarks/bench_companion_loop.py [--sim-time 42] [--mqtt] [--state-source standard|hil]
 
 1. In-process, no sockets: the time of one ``Controller.update`` (the control chain) and of the companion's whole
-   per-state path (decode the standard pair, lockstep rules, controller, build + pack HIL_ACTUATOR_CONTROLS), over a
-   flight of the square; median and p99.
+   per-state path (decode the plant's state datagram, lockstep rules, controller, pack HIL_ACTUATOR_CONTROLS), over
+   a flight of the square; median and p99. The path runs twice in the same loop: through the hand-written codecs
+   the daemon uses (mavframe) and, as the baseline, through pymavlink's ``parse_buffer`` and ``pack``.
 2. Through the processes: ``python -m sitl_plant`` and ``python -m companion`` on loopback UDP in lockstep, a
    ground station uploads the square, arms and starts; the real-time factor is mission time / wall time from
    MISSION_START until the ground sees ``--sim-time`` of mission time. The companion's own loop statistics
@@ -34,12 +35,14 @@ import numpy as np  # noqa: E402
 from companion.controller import Controller, ControllerConfig  # noqa: E402
 from companion.lockstep import LockstepResponder  # noqa: E402
 from companion.mav import LOCKSTEP_FLAG, mavlink  # noqa: E402
-from companion.state_input import StateAssembler  # noqa: E402
+from companion.state_input import STATE_MESSAGES, StateAssembler  # noqa: E402
 from companion.stats import LoopStats  # noqa: E402
+from mavframe import FrameDecoder, FramePacker  # noqa: E402
 from quadrotor.airframe import load_airframe  # noqa: E402
 from quadrotor.geodetic import Home  # noqa: E402
 from quadrotor.mission import schedule_from_items  # noqa: E402
-from quadrotor.wire import encode_standard  # noqa: E402
+from sitl_plant.links import Link  # noqa: E402
+from sitl_plant.lockstep import StatePacker  # noqa: E402
 from sitl_plant.physics import Vehicle  # noqa: E402
 
 
@@ -51,29 +54,40 @@ def in_process(law: str, steps: int) -> dict[str, float]:
     sched = schedule_from_items(square_items(home), home)
     ctl = Controller(af, sched, ControllerConfig(law=law), dt=0.004)
     responder = LockstepResponder(Controller(af, sched, ControllerConfig(law=law), dt=0.004), LoopStats(0.004))
-    asm = StateAssembler("standard", home)
+    baseline = LockstepResponder(Controller(af, sched, ControllerConfig(law=law), dt=0.004), LoopStats(0.004))
+    asm, asm_base = StateAssembler("standard", home), StateAssembler("standard", home)
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
+    decoder = FrameDecoder(STATE_MESSAGES)
+    packer = FramePacker(mavlink.MAVLink_hil_actuator_controls_message, 1, 191)
+    plant_link = Link("bench", "udpout:127.0.0.1:9", 1, 1, 1)
+    state_packer = StatePacker(plant_link, 1, 1, home)
     v = Vehicle(af)
-    ctl_t = np.empty(steps)
-    path_t = np.empty(steps)
+    ctl_t, path_t, base_t = np.empty(steps), np.empty(steps), np.empty(steps)
     for k in range(steps):
-        f = encode_standard(v.x)
-        att = (f["roll"], f["pitch"], f["yaw"], f["rollspeed"], f["pitchspeed"], f["yawspeed"])
-        pos = (f["x"], f["y"], f["z"], f["vx"], f["vy"], f["vz"])
+        dgram = state_packer.datagram(k * 4000, v.x)
         t0 = time.perf_counter()
-        st = asm.feed_values(k * 4, att, None)
-        st = asm.feed_values(k * 4, None, pos)
-        controls, mode = responder.answer(st, True)
-        mavlink.MAVLink_hil_actuator_controls_message(st.t_us, controls, mode, LOCKSTEP_FLAG).pack(mav)
+        for f in decoder.decode(dgram):
+            if (st := asm.feed_wire(f.msgid, f.values)) is not None:
+                controls, mode = responder.answer(st, True)
+                packer.frame(k & 255, st.t_us, LOCKSTEP_FLAG, *controls, mode)
         t1 = time.perf_counter()
-        out = ctl.update(st.t, st.xm)
+        for m in mav.parse_buffer(dgram):
+            if (sb := asm_base.feed(m)) is not None:
+                cb, mb = baseline.answer(sb, True)
+                mavlink.MAVLink_hil_actuator_controls_message(sb.t_us, cb, mb, LOCKSTEP_FLAG).pack(mav)
         t2 = time.perf_counter()
-        path_t[k], ctl_t[k] = t1 - t0, t2 - t1
+        out = ctl.update(st.t, st.xm)
+        t3 = time.perf_counter()
+        path_t[k], base_t[k], ctl_t[k] = t1 - t0, t2 - t1, t3 - t2
         v.step(out[8:12])
+    plant_link.close()
     skip = min(100, steps // 10)  # the first calls load the compiled kernels
-    c, p = ctl_t[skip:] * 1e6, path_t[skip:] * 1e6
+    c, p, b = ctl_t[skip:] * 1e6, path_t[skip:] * 1e6, base_t[skip:] * 1e6
     return {"controller_update_median_us": float(np.median(c)), "controller_update_p99_us": float(np.percentile(c, 99)),
-            "per_state_path_median_us": float(np.median(p)), "per_state_path_p99_us": float(np.percentile(p, 99))}
+            "per_state_path_median_us": float(np.median(p)), "per_state_path_p99_us": float(np.percentile(p, 99)),
+            "baseline_pymavlink_path_median_us": float(np.median(b)),
+            "baseline_pymavlink_path_p99_us": float(np.percentile(b, 99)),
+            "ratio_baseline_over_fast_median": float(np.median(b) / np.median(p))}
 
 
 def through_processes(sim_time: float, source: str, use_mqtt: bool) -> dict[str, object]:

@@ -57,15 +57,20 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--batch", type=int, default=1024)
     ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="runs of each measurement; the best is the figure (this VM's neighbours add noise) [3]")
     a = ap.parse_args()
     sc = Scenario(controller=ControllerConfig(law="cismc"), duration_s=a.seconds)
     simulate(Scenario(duration_s=0.1))  # compile / load the cache outside the timing
     run_batch(Scenario(duration_s=0.1), np.zeros(2))
 
     base1 = numpy_baseline(1, 5000)
-    t0 = time.perf_counter()
-    r = simulate(sc, record=True)
-    wall = time.perf_counter() - t0
+    walls = []
+    for _ in range(a.repeat):
+        t0 = time.perf_counter()
+        r = simulate(sc, record=True)
+        walls.append(time.perf_counter() - t0)
+    wall = min(walls)
     rtf = a.seconds / wall
     print(f"one vehicle, CISMC, square, {a.seconds:g} s (with recording): {wall:.3f} s wall = {rtf:.0f}x real time "
           f"({'completed' if r.summary['completed'] else 'crashed'})")
@@ -74,12 +79,16 @@ def main() -> None:
 
     # gammas below the hover bound under the ramp reading: every flight runs its full length
     gammas = np.linspace(0.0, 0.45, a.batch)
-    t0 = time.perf_counter()
-    acc = run_batch(sc, gammas, chunk=max(64, a.batch // 8))
-    wall = time.perf_counter() - t0
+    walls = []
+    for _ in range(a.repeat):
+        t0 = time.perf_counter()
+        acc = run_batch(sc, gammas, chunk=max(64, a.batch // 8))
+        walls.append(time.perf_counter() - t0)
+    wall = min(walls)
     steps = a.batch * sc.n_steps * sc.timing.substeps
     print(f"batch of {a.batch}, CISMC, {a.seconds:g} s each: {wall:.2f} s wall = {steps / wall / 1e6:.2f} M "
-          f"vehicle-steps/s (all {int((acc[:, 5] == 0).sum())} completed)")
+          f"vehicle-steps/s, best of {a.repeat} (median {steps / np.median(walls) / 1e6:.2f} M; all "
+          f"{int((acc[:, 5] == 0).sum())} completed)")
     base = numpy_baseline(a.batch, 2000)
     print(f"  baseline numpy RK4 batch of {a.batch}, physics only: {base / 1e6:.2f} M vehicle-steps/s  -> ratio "
           f"{steps / wall / base:.1f}")

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import json
 import logging
 import math
@@ -47,7 +48,7 @@ from companion.mav import (
 from companion.mission_download import MissionDownloader, MissionDownloadError
 from companion.mqtt_bridge import MqttBridge, MqttConfig
 from companion.record import FlightRecord
-from companion.state_input import MeasuredState, StateAssembler
+from companion.state_input import STATE_MESSAGES, MeasuredState, StateAssembler
 from companion.stats import LoopStats
 from quadrotor.airframe import load_airframe
 from quadrotor.geodetic import Home
@@ -160,7 +161,6 @@ class Companion:
         self._tasks: set[asyncio.Task[Any]] = set()
         self._chunks: dict[int, dict[int, str]] = {}
         self._aftc_status: tuple[int, int] = (0, 0)
-        self._act = mavlink.MAVLink_hil_actuator_controls_message
 
     # ------------------------------------------------------------------------------------------------ setup
     def _make_controller(self, config: ControllerConfig, schedule: Schedule) -> Controller:
@@ -190,12 +190,16 @@ class Companion:
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.add_signal_handler(sig, self.stop_event.set)
         self.warm_up()
+        # what is loaded now lives as long as the process: frozen, a full collection in flight no longer walks it
+        gc.collect()
+        gc.freeze()
         try:
             async with contextlib.AsyncExitStack() as stack:
                 if self.cfg.record:
                     self.responder.record = stack.enter_context(FlightRecord(self.cfg.record))
                 link = MavLink(self.cfg.connect, self.cfg.target_system, COMPANION_COMPONENT_ID, self._on_message,
-                               vehicle_system=self.cfg.target_system)
+                               vehicle_system=self.cfg.target_system, fast_messages=STATE_MESSAGES,
+                               on_frame=self._on_frame)
                 self.link = await stack.enter_async_context(link)
                 self.downloader = MissionDownloader(self.link.send, self.cfg.target_system,
                                                     self.cfg.target_component)
@@ -273,6 +277,14 @@ class Companion:
                 self.mqtt.publish_event({"event": kind, "wall_time": time.time(), "detail": repr(fields)})
 
     # ------------------------------------------------------------------------------------------------ MAVLink in
+    def _on_frame(self, msgid: int, sysid: int, values: tuple[Any, ...], t_recv: float) -> None:
+        """A state message decoded by the link's fast path (a datagram of state messages only)."""
+        if sysid != self.cfg.target_system:
+            return
+        state = self.assembler.feed_wire(msgid, values)
+        if state is not None:
+            self._on_state(state, t_recv)
+
     def _on_message(self, msg: Any, t_recv: float) -> None:
         if msg.get_srcSystem() != self.cfg.target_system:
             return
@@ -401,8 +413,9 @@ class Companion:
         t_sent = time.perf_counter()
         self.stats.add_answer(t_sent - t_recv)
         poll = self.cfg.poll_s
-        # poll for the next state only while states follow answers within the poll time (lockstep)
-        if poll > 0 and self.link is not None and t_recv - self._answered_at < poll:
+        # Poll for the next state only while states follow answers within the poll time (lockstep). In real time
+        # a state comes once a period; spinning for it measurably bought nothing on this VM (see docs/companion.md).
+        if poll > 0 and self.link is not None and mode and t_recv - self._answered_at < poll:
             self.link.poll_until(t_sent + poll)
         self._answered_at = t_sent
         self.responder.record_pending()
@@ -426,7 +439,7 @@ class Companion:
 
     def _send_controls(self, t_us: int, controls: tuple[float, ...], mode: int) -> None:
         if self.link is not None:
-            self.link.send(self._act(t_us, controls, mode, LOCKSTEP_FLAG))
+            self.link.send_actuator_controls(t_us, controls, mode, LOCKSTEP_FLAG)
 
     # ------------------------------------------------------------------------------------------------ tasks
     async def _heartbeat_loop(self) -> None:

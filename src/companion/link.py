@@ -12,17 +12,20 @@ from __future__ import annotations
 import asyncio
 import logging
 import socket
+import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from companion.mav import mavlink
+from mavframe import FrameDecoder, FramePacker
 
 log = logging.getLogger(__name__)
 
 Address = tuple[str, int]
 MessageHandler = Callable[[Any, float], None]  # (message, perf_counter at receipt)
+FrameHandler = Callable[[int, int, Any, float], None]  # (msgid, sysid, values in wire order, perf_counter)
 
 
 class LinkError(ValueError):
@@ -68,7 +71,10 @@ class MavLink:
     """``async with MavLink(url, ...) as link``: the socket is open inside the block and closed after it."""
 
     def __init__(self, url: str, system_id: int, component_id: int, on_message: MessageHandler,
-                 vehicle_system: int = 1) -> None:
+                 vehicle_system: int = 1, fast_messages: tuple[Any, ...] = (),
+                 on_frame: FrameHandler | None = None) -> None:
+        """``fast_messages`` (pymavlink message classes) are decoded by hand (:mod:`mavframe`) when a datagram holds
+        only those, and handed to ``on_frame`` as wire-order values instead of to ``on_message``."""
         self.mode, self.host, self.port = parse_url(url)
         self.url = url
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
@@ -77,6 +83,9 @@ class MavLink:
         self.vehicle_system = vehicle_system
         self.peer: Address | None = (self.host, self.port) if self.mode == "udpout" else None
         self.stats = LinkStats()
+        self._fast = FrameDecoder(fast_messages) if fast_messages and on_frame is not None else None
+        self.on_frame = on_frame
+        self._actuators = FramePacker(mavlink.MAVLink_hil_actuator_controls_message, system_id, component_id)
         self._transport: asyncio.DatagramTransport | None = None
         self._sock: socket.socket | None = None
         self._poll_end = 0.0
@@ -114,6 +123,18 @@ class MavLink:
 
     def _received(self, data: bytes, addr: Address, t_recv: float) -> None:
         self.stats.rx_datagrams += 1
+        frames = self._fast.decode(data) if self._fast is not None else None
+        if frames is not None:
+            assert self.on_frame is not None
+            for f in frames:
+                self.stats.rx_messages += 1
+                if self.mode == "udpin" and f.sysid == self.vehicle_system:
+                    self.peer = addr
+                try:
+                    self.on_frame(f.msgid, f.sysid, f.values, t_recv)
+                except Exception:  # as below: one frame that cannot be handled must not cost the others
+                    log.exception("error handling message %d from %s", f.msgid, addr)
+            return
         try:
             msgs = self.mav.parse_buffer(data)
         except Exception as exc:
@@ -141,7 +162,7 @@ class MavLink:
         lockstep period; while a turn of the loop has a callback ready, asyncio polls with a zero timeout instead.
         Other tasks still run between turns. The datagram endpoint keeps reading too (whichever reads first wins).
         """
-        self._poll_end = max(self._poll_end, end)
+        self._poll_end = end
         if not self._polling and self._sock is not None:
             self._polling = True
             asyncio.get_running_loop().call_soon(self._poll)
@@ -164,12 +185,31 @@ class MavLink:
         else:
             self._polling = False
 
+    def send_actuator_controls(self, time_usec: int, controls: tuple[float, ...], mode: int, flags: int) -> bool:
+        """``HIL_ACTUATOR_CONTROLS``, packed by hand (the same bytes as pymavlink's ``pack``, tested)."""
+        if self._transport is None or self.peer is None:
+            return False
+        mav = self.mav
+        try:
+            buf = self._actuators.frame(mav.seq, time_usec, flags, *controls, mode)
+        except (struct.error, TypeError) as exc:  # a bad value must not take the loop down
+            self.stats.tx_errors += 1
+            log.warning("cannot send HIL_ACTUATOR_CONTROLS: %s", exc)
+            return False
+        mav.seq = (mav.seq + 1) % 256
+        mav.total_packets_sent += 1
+        mav.total_bytes_sent += len(buf)
+        self._transport.sendto(buf, self.peer)
+        self.stats.tx_messages += 1
+        return True
+
     def send(self, msg: Any) -> bool:
         """Pack and send one message to the vehicle; False if there is nowhere to send it yet."""
         if self._transport is None or self.peer is None:
             return False
         try:
             buf = msg.pack(self.mav)
+            self.mav.seq = (self.mav.seq + 1) % 256  # pack() leaves the sequence number to the sender
             self._transport.sendto(buf, self.peer)
         except (OSError, ValueError, TypeError) as exc:  # a bad value must not take the loop down
             self.stats.tx_errors += 1

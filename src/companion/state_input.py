@@ -17,9 +17,13 @@ from typing import Any
 
 import numpy as np
 
+from companion.mav import mavlink
 from quadrotor.geodetic import Home
 from quadrotor.wire import STATE_SOURCES, HilFields, decode_hil, decode_standard_into
 
+STATE_MESSAGES = (mavlink.MAVLink_attitude_message, mavlink.MAVLink_local_position_ned_message,
+                  mavlink.MAVLink_hil_state_quaternion_message)
+ATTITUDE, LOCAL_POSITION_NED, HIL_STATE_QUATERNION = (m.id for m in STATE_MESSAGES)
 ATTITUDE_FIELDS = ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed")
 LOCAL_FIELDS = ("x", "y", "z", "vx", "vy", "vz")
 # Pending halves kept at most; older ones are stale resends or losses.
@@ -52,17 +56,29 @@ class StateAssembler:
     def feed(self, msg: Any) -> MeasuredState | None:
         """Take one decoded pymavlink message; return a state when this message completes one."""
         kind = msg.get_type()
-        if self.source == "hil":
-            if kind != "HIL_STATE_QUATERNION":
-                return None
-            f = HilFields(tuple(msg.attitude_quaternion), msg.rollspeed, msg.pitchspeed, msg.yawspeed,  # type: ignore[arg-type]
-                          msg.lat, msg.lon, msg.alt, msg.vx, msg.vy, msg.vz)
-            return MeasuredState(int(msg.time_usec), msg.time_usec / 1e6, decode_hil(f, self.home))
+        if kind == "HIL_STATE_QUATERNION":
+            return self.feed_wire(HIL_STATE_QUATERNION, (msg.time_usec, *msg.attitude_quaternion, msg.rollspeed,
+                                                         msg.pitchspeed, msg.yawspeed, msg.lat, msg.lon, msg.alt,
+                                                         msg.vx, msg.vy, msg.vz))
         if kind == "ATTITUDE":
-            return self.feed_values(int(msg.time_boot_ms),
-                                    (msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed), None)
+            return self.feed_wire(ATTITUDE, (msg.time_boot_ms, msg.roll, msg.pitch, msg.yaw, msg.rollspeed,
+                                             msg.pitchspeed, msg.yawspeed))
         if kind == "LOCAL_POSITION_NED":
-            return self.feed_values(int(msg.time_boot_ms), None, (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz))
+            return self.feed_wire(LOCAL_POSITION_NED, (msg.time_boot_ms, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz))
+        return None
+
+    def feed_wire(self, msgid: int, v: tuple[Any, ...]) -> MeasuredState | None:
+        """Take one state message as its fields in wire order (what :class:`mavframe.FrameDecoder` gives; arrays
+        flattened); return a state when this message completes one."""
+        if self.source == "hil":
+            if msgid != HIL_STATE_QUATERNION:
+                return None
+            f = HilFields((v[1], v[2], v[3], v[4]), v[5], v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13])
+            return MeasuredState(int(v[0]), v[0] / 1e6, decode_hil(f, self.home))
+        if msgid == ATTITUDE:
+            return self.feed_values(int(v[0]), v[1:7], None)
+        if msgid == LOCAL_POSITION_NED:
+            return self.feed_values(int(v[0]), None, v[1:7])
         return None
 
     def feed_values(self, ms: int, att: tuple[float, ...] | None,

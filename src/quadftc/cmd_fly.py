@@ -143,6 +143,13 @@ def run(args: argparse.Namespace) -> int:
               f"({s['verdict_source']})")
     if outcome.reason:
         print(f"quadftc fly: {outcome.reason}", file=sys.stderr)
+    loop = s.get("plant_loop")
+    if loop and loop.get("answered"):
+        missed = (f", {loop['missed_deadlines']} missed deadlines, {loop['late_steps']} late steps"
+                  if s.get("clock") == "real time" else "")
+        print(f"loop ({s.get('clock')}): state -> command latency p50 {loop['latency_p50_us']:.0f} us, p99 "
+              f"{loop['latency_p99_us']:.0f} us, max {loop['latency_max_us']:.0f} us{missed}",
+              file=sys.stderr if args.json else sys.stdout)
     rtf = s.get("real_time_factor")
     speed = f", {rtf:.1f}x real time" if rtf else ""
     print(f"flight directory: {out}  ({s['wall_time_s']:.1f} s wall{speed})", file=sys.stderr if args.json

@@ -86,7 +86,7 @@ def plant_args(sc: Scenario, gcs_port: int, companion_port: int, out: Path, real
          f"--companion=udpout:127.0.0.1:{companion_port}", f"--state-rate={_num(sc.timing.control_rate_hz)}",
          f"--physics-rate={_num(sc.timing.physics_rate_hz)}", f"--home={_num(h.lat_deg)},{_num(h.lon_deg)},"
          f"{_num(h.alt_m)}", f"--record={out / 'plant.csv'}", f"--tlog={out / 'plant.tlog'}",
-         f"--log-level={log_level}", "--realtime" if realtime else "--lockstep"]
+         f"--stats={out / 'plant-stats.json'}", f"--log-level={log_level}", "--realtime" if realtime else "--lockstep"]
     f = sc.fault
     if f.kind != "none":
         a += [f"--fault-motor={f.motor}", f"--gamma={_num(f.gamma)}", f"--fault-time={_num(f.onset_s)}",
@@ -162,7 +162,8 @@ class FlightRunner:
     # ------------------------------------------------------------------------------------------------ the flight
     def run(self, items: list[MissionItem]) -> FlyOutcome:
         self.out.mkdir(parents=True, exist_ok=True)
-        for stale in ("plant.csv", "companion.csv", "plant.tlog", "companion-stats.json", "summary.json"):
+        for stale in ("plant.csv", "companion.csv", "plant.tlog", "companion-stats.json", "plant-stats.json",
+                      "summary.json"):
             with contextlib.suppress(FileNotFoundError):
                 (self.out / stale).unlink()
         pids: list[int] = []
@@ -380,6 +381,11 @@ class FlightRunner:
             extra["companion_link"] = stats.get("link")
             if stats.get("aftc") is not None:  # simulate's "aftc" report, when the companion writes it
                 extra["aftc"] = stats["aftc"]
+        plant_stats_path = self.out / "plant-stats.json"
+        if plant_stats_path.exists():  # the vehicle's view: state -> command latency, missed deadlines
+            plant_stats = json.loads(plant_stats_path.read_text())
+            extra["plant_loop"] = plant_stats.get("loop")
+            extra["plant_overruns"] = plant_stats.get("overruns")
         if self.plant_crash:
             extra["plant_crash_report"] = self.plant_crash
         if self.experiment_end:

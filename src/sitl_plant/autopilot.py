@@ -9,12 +9,15 @@ protocols live in their own modules; this one holds the state machine and the lo
 
 from __future__ import annotations
 
+import gc
+import json
 import logging
 import math
 import select
 import signal
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -23,6 +26,7 @@ from quadrotor.airframe import load_airframe
 from quadrotor.geodetic import Home
 from quadrotor.wire import encode_hil, encode_standard_into
 from sitl_plant.commands import Commands
+from sitl_plant.deadlines import DeadlineMonitor
 from sitl_plant.failsafe import ACTION_NAMES, Failsafe
 from sitl_plant.fault import Fault
 from sitl_plant.framing import parse_hil_actuator_controls
@@ -72,10 +76,15 @@ class PlantConfig:
     resend_timeout_s: float = 0.05
     loss_timeout_s: float = 1.0
     loss_action: int = LOSS_LAND
+    stats_path: str | None = None
     # Lockstep: after sending a state, poll the companion's socket this long before sleeping in select. A sleeping
     # process is woken ~30-40 us after the datagram arrives on this VM (80 us per UDP round trip between two
     # blocked processes, 16 us between two polling ones: benchmarks/bench_pingpong.py), which is most of the period.
     poll_s: float = 0.002
+    # Real time: wake this long before each period's wall-clock slot and spin to it. Woken by its timer alone, a
+    # process here starts a median 170 us and up to 3 ms late (benchmarks/bench_realtime.py); spinning the last
+    # 0.5 ms makes it p99 20 us, for 1/8 of a core.
+    spin_s: float = 0.0005
 
 
 def _warm_up_kernels(airframe: Any, timing: Timing, home: Home) -> None:
@@ -111,6 +120,8 @@ class Autopilot:
         self.tlog = Tlog(cfg.tlog) if cfg.tlog else None
         self.links: list[Link] = []
         self.companion = self._open("companion", cfg.companion, 1)
+        # answers are timed from their arrival on the socket, not from when this loop got round to reading them
+        self.companion_stamped = self.companion.stamp_arrivals()
         self.gcs = self._open("gcs", cfg.gcs, 2)
         self.gcs_listen = self._open("gcs-listen", cfg.gcs_listen, 3) if cfg.gcs_listen else None
         self.streams = {lk: Streams(COMPANION_DEFAULT_HZ if lk is self.companion else GCS_DEFAULT_HZ,
@@ -144,6 +155,7 @@ class Autopilot:
         self._last_hb = {lk: -math.inf for lk in self.links}
         self._statustext_id = 0
         self.overruns = 0
+        self.deadlines = DeadlineMonitor(self.period_us * 1e-6)
 
     def _open(self, name: str, url: str, link_id: int) -> Link:
         lk = Link(name, url, self.sysid, COMPID, link_id, self.cfg.signing_key, self.tlog)
@@ -219,6 +231,7 @@ class Autopilot:
     def _send_state(self, now: float, resend: bool = False) -> None:
         s, h = self.builders.fields()
         self.companion.send_raw(self.packer.datagram_from_fields(self.vehicle.t_us, s, h), frames=3)
+        self.deadlines.sent(self.vehicle.t_us, time.monotonic())
         if resend:
             self.counters.resends += 1
         else:
@@ -366,6 +379,7 @@ class Autopilot:
         self._held_t_us = -1
         self._last_valid = now
         self._next_step_wall = now + self.period_us * 1e-6
+        self.deadlines = DeadlineMonitor(self.period_us * 1e-6)
         if self.record is not None:
             self.record.start()
         self.missions.start()
@@ -455,6 +469,7 @@ class Autopilot:
             c.stale_answers += 1
             return
         c.answers += 1
+        self.deadlines.answered_at(time_usec, now)
         if bad:
             c.clamped_values += bad
             if not self.clamp_reported:
@@ -497,7 +512,8 @@ class Autopilot:
         t = m.get_type()
         if t == "HIL_ACTUATOR_CONTROLS":
             if link is self.companion:
-                self._on_controls(m.time_usec, m.controls, m.mode, time.monotonic())
+                self._on_controls(m.time_usec, m.controls, m.mode,
+                                  link.rx_monotonic if self.companion_stamped else time.monotonic())
         elif t in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             self._on_param(m, link, addr)
         elif t in ("COMMAND_LONG", "COMMAND_INT"):
@@ -508,6 +524,7 @@ class Autopilot:
 
     def _drain(self, link: Link) -> None:
         fast = link is self.companion and not link.signed
+        stamped = self.companion_stamped
         for _ in range(512):
             got = link.recv()
             if got is None:
@@ -517,7 +534,7 @@ class Autopilot:
                 hac = parse_hil_actuator_controls(data)
                 if hac is not None:
                     link.log_rx_raw(data, addr)
-                    self._on_controls(hac[2], hac[3], hac[4], time.monotonic())
+                    self._on_controls(hac[2], hac[3], hac[4], link.rx_monotonic if stamped else time.monotonic())
                     continue
             for m in link.parse(data, addr):
                 try:
@@ -536,7 +553,11 @@ class Autopilot:
             if self.self_paced and self.stepping:
                 n = 0
                 while self.stepping and now >= self._next_step_wall and n < MAX_CATCHUP_PERIODS:
-                    cmd = self.failsafe.command(self.hover_w2) if self.failsafe.active else self._held
+                    if self.failsafe.active:
+                        cmd = self.failsafe.command(self.hover_w2)
+                    else:
+                        cmd = self._held
+                        self.deadlines.stepped(self._next_step_wall, now)
                     self._step(cmd, now)
                     if self.stepping:
                         self._send_state(now)
@@ -559,7 +580,7 @@ class Autopilot:
         t = now + MAX_WAIT_S
         if self.stepping:
             if self.self_paced:
-                t = min(t, self._next_step_wall)
+                t = min(t, self._next_step_wall - self.cfg.spin_s)
             elif self._awaiting:
                 t = min(t, self._sent_at + self.cfg.resend_timeout_s, self._last_valid + self.params["COM_OF_LOSS_T"])
         else:
@@ -570,6 +591,13 @@ class Autopilot:
             t = min(t, d)
         t = min(t, min(self._last_hb.values()) + 1.0)
         return max(0.0, t - now)
+
+    def _spin_to(self, slot: float) -> None:
+        """Real time: wait for the wall-clock slot of the next period without sleeping, reading the companion."""
+        companion = self.companion
+        monotonic = time.monotonic
+        while monotonic() < slot and not self.stop:
+            self._drain(companion)
 
     def _poll_companion(self, until: float) -> None:
         """Lockstep: read the companion's socket without sleeping until its answer has come (or ``until``)."""
@@ -584,6 +612,10 @@ class Autopilot:
             self.stop = True
 
         old = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
+        # Everything loaded so far (numba, numpy, pymavlink: ~10^5 objects) lives as long as the process; frozen,
+        # the cyclic collector no longer walks it, so a full collection in flight costs microseconds, not ms.
+        gc.collect()
+        gc.freeze()
         fds = {lk.fileno(): lk for lk in self.links}
         log.info("plant up: sysid %d, companion %s (local %s), gcs %s (local %s)%s, %s", self.sysid,
                  self.cfg.companion, self.companion.local_address, self.cfg.gcs, self.gcs.local_address,
@@ -594,6 +626,9 @@ class Autopilot:
                 now = time.monotonic()
                 if self._awaiting and not self.self_paced and now - self._sent_at < self.cfg.poll_s:
                     self._poll_companion(self._sent_at + self.cfg.poll_s)
+                    now = time.monotonic()
+                if self.self_paced and self.stepping and 0.0 < self._next_step_wall - now <= self.cfg.spin_s:
+                    self._spin_to(self._next_step_wall)
                     now = time.monotonic()
                 try:
                     ready, _, _ = select.select(list(fds), [], [], self._timeout(now))
@@ -623,3 +658,11 @@ class Autopilot:
         c = self.counters
         log.info("plant down: %d states sent, %d answers, %d resends, %d stale, %d unarmed, %d clamped",
                  c.states_sent, c.answers, c.resends, c.stale_answers, c.unarmed_answers, c.clamped_values)
+        d = self.deadlines.as_dict()
+        log.info("last mission's loop: state -> command latency p50 %s us, p99 %s us, max %s us; %d missed deadlines, "
+                 "%d late steps (real time)", d["latency_p50_us"], d["latency_p99_us"], d["latency_max_us"],
+                 d["missed_deadlines"], d["late_steps"])
+        if self.cfg.stats_path:
+            stats = {"clock": "real time" if self.cfg.realtime else "lockstep", "loop": d, "counters": asdict(c),
+                     "overruns": self.overruns, "links": {lk.name: asdict(lk.stats) for lk in self.links}}
+            Path(self.cfg.stats_path).write_text(json.dumps(stats, indent=2) + "\n")

@@ -59,6 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--poll", type=float, default=2.0, metavar="MS",
                    help="lockstep: after sending a state, read the companion's socket without sleeping for up to "
                         "this long (saves the ~40 us wake-up per datagram); 0 = always sleep in select [2]")
+    g.add_argument("--spin", type=float, default=0.5, metavar="MS",
+                   help="real time: wake this long before each period's slot and spin to it, so the period starts "
+                        "on time (a timer wake-up alone is ~170 us late, sometimes ms); 0 = sleep to the slot [0.5]")
     g.add_argument("--loss-timeout", type=float, default=1.0, metavar="S",
                    help="initial COM_OF_LOSS_T: companion loss after this long without commands, s [1.0]")
     g.add_argument("--loss-action", default="land", choices=tuple(LOSS_ACTIONS),
@@ -67,6 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                                        "[47.397742,8.545594,488 (PX4 SITL)]")
     p.add_argument("--tlog", default=None, metavar="PATH", help="write a .tlog of every packet in and out")
     p.add_argument("--record", default=None, metavar="PATH", help="write the full-rate truth record CSV")
+    p.add_argument("--stats", default=None, metavar="PATH",
+                   help="write loop statistics JSON at exit: state -> command latency p50/p99/max, missed deadlines "
+                        "and late steps (real time), counters, link statistics")
     p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="[INFO]")
     return p
 
@@ -87,6 +93,8 @@ def config_from_args(a: argparse.Namespace) -> PlantConfig:
         raise UsageError(f"--resend-timeout {a.resend_timeout!r} ms is out of range; allowed [1, 10000]")
     if not (math.isfinite(a.poll) and 0.0 <= a.poll <= 100.0):
         raise UsageError(f"--poll {a.poll!r} ms is out of range; allowed [0, 100]")
+    if not (math.isfinite(a.spin) and 0.0 <= a.spin <= 0.5 * 1000.0 / a.state_rate):
+        raise UsageError(f"--spin {a.spin!r} ms is out of range; allowed [0, half a period]")
     if not (math.isfinite(a.loss_timeout) and 0.05 <= a.loss_timeout <= 60.0):
         raise UsageError(f"--loss-timeout {a.loss_timeout!r} s is out of range; allowed [0.05, 60]")
     try:
@@ -109,7 +117,8 @@ def config_from_args(a: argparse.Namespace) -> PlantConfig:
                        sysid=a.sysid, home=home, realtime=a.realtime, physics_rate_hz=a.physics_rate,
                        state_rate_hz=a.state_rate, tlog=a.tlog, record=a.record, signing_key=key,
                        resend_timeout_s=a.resend_timeout / 1000.0, loss_timeout_s=a.loss_timeout,
-                       loss_action=LOSS_ACTIONS[a.loss_action], poll_s=a.poll / 1000.0)
+                       loss_action=LOSS_ACTIONS[a.loss_action], poll_s=a.poll / 1000.0, spin_s=a.spin / 1000.0,
+                       stats_path=a.stats)
 
 
 def main(argv: list[str] | None = None) -> int:

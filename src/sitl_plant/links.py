@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import socket
+import struct
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -69,6 +70,12 @@ def signing_key(text: str) -> bytes:
     return hashlib.sha256(t.encode()).digest()
 
 
+# Linux's SO_TIMESTAMPNS (asm-generic, x86 and arm alike); the socket module does not export it.
+SO_TIMESTAMPNS = 35
+_TIMESPEC = struct.Struct("@qq")
+_CMSG_SPACE = socket.CMSG_SPACE(_TIMESPEC.size)
+
+
 class Link:
     def __init__(self, name: str, url: str, sysid: int, compid: int, link_id: int, key: bytes | None = None,
                  tlog: Tlog | None = None) -> None:
@@ -102,6 +109,18 @@ class Link:
             self.mav.signing.allow_unsigned_callback = lambda _mav, _msgid: False
         self.tlog = tlog
         self.stats = LinkStats()
+        self._stamped = False
+        self.rx_monotonic = 0.0  # with arrival stamps: when the last datagram reached the socket (time.monotonic)
+
+    def stamp_arrivals(self) -> bool:
+        """Have the kernel stamp each datagram's arrival (SO_TIMESTAMPNS), so a delay measured from it does not
+        include how late this process woke to read it. False where the option is not available."""
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+        except OSError:
+            return False
+        self._stamped = True
+        return True
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -116,12 +135,23 @@ class Link:
     # -- receive -----------------------------------------------------------------------------------------------
     def recv(self) -> tuple[bytes, Address] | None:
         try:
-            data, addr = self.sock.recvfrom(65535)
+            if self._stamped:
+                data, anc, _flags, addr = self.sock.recvmsg(65535, _CMSG_SPACE)
+            else:
+                data, addr = self.sock.recvfrom(65535)
         except (BlockingIOError, InterruptedError):
             return None
         except OSError:  # e.g. ICMP port unreachable reported on the socket: not a datagram
             return None
         self.stats.rx_datagrams += 1
+        if self._stamped:
+            mono = time.monotonic()
+            self.rx_monotonic = mono
+            for level, kind, cdata in anc:
+                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(cdata) >= _TIMESPEC.size:
+                    sec, nsec = _TIMESPEC.unpack_from(cdata)
+                    # the stamp is on the wall clock: carry its age over to the monotonic one
+                    self.rx_monotonic = mono - max(0.0, time.time() - (sec + nsec * 1e-9))
         return data, addr
 
     def note_peer(self, addr: Address) -> None:

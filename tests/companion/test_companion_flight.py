@@ -219,7 +219,8 @@ def test_real_time_plant_is_flown_too(procs):
     """--realtime: the plant paces itself by the wall clock and holds the last command; the companion answers every
     state it gets and the vehicle follows the mission."""
     items = items_from_points([(0, 0, 0, 0), (2, 0, 0, 1.0), (4, 0, 0, 1.0)], Home())
-    f = start_flight(procs, items, plant_args=("--realtime",))
+    plant_stats = procs.tmp / "plant-stats.json"
+    f = start_flight(procs, items, plant_args=("--realtime", "--stats", str(plant_stats)))
     try:
         t0 = time.monotonic()
         f.start_mission()
@@ -236,6 +237,10 @@ def test_real_time_plant_is_flown_too(procs):
     # real time: a state every 4 ms, so the companion does not spin for it (only after a late period, when the
     # plant catches up with states back to back)
     assert stats["link"]["rx_polled"] <= 0.01 * len(rec)
+    # the vehicle's view: every period it flew had an answer timed, and a step without one counts as missed
+    loop = json.loads(plant_stats.read_text())["loop"]
+    assert loop["answered"] + loop["missed_deadlines"] >= 0.95 * len(rec)
+    assert 0 < loop["latency_p50_us"] <= loop["latency_p99_us"] <= loop["latency_max_us"] + 1
     assert not any(s.startswith(("crash", "failsafe")) for s in f.gcs.statustexts)
 
 

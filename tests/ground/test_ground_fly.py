@@ -46,6 +46,11 @@ def test_fly_the_square_equals_simulate(tracker, tmp_path):
     assert summary["path"] == "stack" and summary["clock"] == "lockstep"
     assert summary["process_exit_codes"] == {"companion": 0, "plant": 0}  # both stopped by SIGTERM, cleanly
     assert summary["final_row"].startswith("plant record row 3750")
+    # the vehicle timed every answer it flew on; lockstep has no wall-clock deadlines to miss
+    loop = summary["plant_loop"]
+    assert loop["answered"] >= 3750 and loop["missed_deadlines"] == 0 and loop["late_steps"] == 0
+    assert 0 < loop["latency_p50_us"] <= loop["latency_p99_us"] <= loop["latency_max_us"] + 1
+    assert "loop (lockstep): state -> command latency p50" in r.stdout
     _check_tlog(out / "plant.tlog")
     compare_with_simulate(out, argv)
 

@@ -185,6 +185,7 @@ def test_sigint_and_sigterm_shut_down_cleanly(start_plant, tmp_path):
     (["--airframe", "nosuch"], "nosuch"),
     (["--sysid", "0"], "--sysid 0"),
     (["--poll", "150"], "--poll 150.0 ms is out of range; allowed [0, 100]"),
+    (["--spin", "3"], "--spin 3.0 ms is out of range; allowed [0, half a period]"),
 ])
 def test_cli_rejects_bad_values_in_one_line(args, needle, capsys):
     from sitl_plant.cli import main

@@ -1,0 +1,93 @@
+"""The companion's hand-written hot path (mavframe's decoder for the state triple, the HIL_ACTUATOR_CONTROLS
+packer) against pymavlink's parser and packer: the same values and the same bytes, so a flight through either
+path is the same flight."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from companion.mav import COMPANION_COMPONENT_ID, LOCKSTEP_FLAG, mavlink
+from companion.state_input import STATE_MESSAGES, StateAssembler
+from mavframe import FrameDecoder, FramePacker
+from quadrotor.geodetic import Home
+from sitl_plant.links import Link
+from sitl_plant.lockstep import StatePacker
+
+HOME = Home()
+DECODER = FrameDecoder(STATE_MESSAGES)
+angles = st.floats(-3.0, 3.0, allow_nan=False)
+rates = st.floats(-20.0, 20.0, allow_nan=False)
+positions = st.floats(-500.0, 500.0, allow_nan=False)
+
+
+def _triple(t_us: int, x: np.ndarray) -> bytes:
+    link = Link("t", "udpout:127.0.0.1:9", 1, 1, 1)
+    try:
+        return StatePacker(link, 1, 1, HOME).datagram(t_us, x)
+    finally:
+        link.close()
+
+
+def _pymavlink(dgram: bytes) -> list:
+    mav = mavlink.MAVLink(None)
+    return mav.parse_buffer(dgram)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.one_of(angles, rates, positions), min_size=12, max_size=12), st.integers(0, 10**9))
+def test_the_state_triple_decodes_as_pymavlink_decodes_it(x, k):
+    x = np.array(x)
+    t_us = 4000 * k
+    dgram = _triple(t_us, x)
+    frames = DECODER.decode(dgram)
+    msgs = _pymavlink(dgram)
+    assert frames is not None and [f.msgid for f in frames] == [m.get_msgId() for m in msgs]
+    for f, m in zip(frames, msgs, strict=True):
+        assert (f.sysid, f.compid) == (m.get_srcSystem(), m.get_srcComponent())
+        flat = []
+        for name in m.ordered_fieldnames:
+            v = getattr(m, name)
+            flat.extend(v if isinstance(v, list) else [v])
+        assert list(f.values) == flat  # the same numbers, bit for bit
+    # and both paths give the controller the same measured state, for either state source
+    for source in ("standard", "hil"):
+        via_msgs, via_frames = StateAssembler(source, HOME), StateAssembler(source, HOME)
+        a = [s for m in msgs if (s := via_msgs.feed(m)) is not None]
+        b = [s for f in frames if (s := via_frames.feed_wire(f.msgid, f.values)) is not None]
+        assert len(a) == len(b) == 1
+        assert a[0].t_us == b[0].t_us == t_us and a[0].t == b[0].t
+        np.testing.assert_array_equal(a[0].xm, b[0].xm)
+
+
+def test_anything_but_a_clean_datagram_of_state_messages_goes_to_pymavlink():
+    good = _triple(8000, np.zeros(12))
+    assert DECODER.decode(good) is not None
+    corrupt = bytearray(good)
+    corrupt[20] ^= 0x01
+    assert DECODER.decode(bytes(corrupt)) is None  # a CRC error
+    assert DECODER.decode(good[:-1]) is None  # cut short
+    assert DECODER.decode(good + b"\x00") is None  # trailing junk
+    signed = bytearray(good)
+    signed[2] = 0x01  # the incompat flag of a signed frame
+    assert DECODER.decode(bytes(signed)) is None
+    hb = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mavlink.MAVLink(None, 1, 1))
+    assert DECODER.decode(bytes(hb)) is None  # another message
+    assert DECODER.decode(good + bytes(hb)) is None  # mixed with one
+    assert DECODER.decode(b"") is None
+
+
+@pytest.mark.parametrize("seq", [0, 1, 255])
+@pytest.mark.parametrize("controls", [(0.5, 0.25, 1.0, 0.0), (0.0, 0.0, 0.0, 0.0), (1e-7, math.pi / 4, 0.999, 0.5)])
+def test_the_answer_is_packed_to_pymavlink_bytes(seq, controls):
+    full = (*controls, *(0.0,) * 12)
+    mode = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    fast = FramePacker(mavlink.MAVLink_hil_actuator_controls_message, 1, COMPANION_COMPONENT_ID)
+    mav = mavlink.MAVLink(None, 1, COMPANION_COMPONENT_ID)
+    mav.seq = seq
+    ref = mavlink.MAVLink_hil_actuator_controls_message(123_456_000, full, mode, LOCKSTEP_FLAG).pack(mav)
+    assert fast.frame(seq, 123_456_000, LOCKSTEP_FLAG, *full, mode) == bytes(ref)
