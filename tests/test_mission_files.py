@@ -420,3 +420,19 @@ def test_unreadable_paths(tmp_path: Path) -> None:
     (tmp_path / "bin.plan").write_bytes(b"\xff\xfe\x00")
     with pytest.raises(mf.MissionFileError, match=r"bin\.plan: not a text file"):
         mf.load_mission(tmp_path / "bin.plan")
+
+
+def test_the_same_mission_whichever_item_is_current() -> None:
+    from dataclasses import replace
+
+    from quadrotor.geodetic import Home
+    from quadrotor.mission import items_from_points, same_mission
+
+    items = items_from_points([(0, 0, 0, 0), (4, 1.0, 0, 2.0), (8, 1.0, 1.0, 2.0)], Home())
+    flown = [replace(i, current=int(i.seq == 1)) for i in items]  # a download mid-mission
+    assert same_mission(items, flown)
+    no_yaw = [replace(i, param4=float("nan")) for i in items]  # yaw "unchanged": NaN equals NaN
+    assert same_mission(no_yaw, [replace(i, current=1) for i in no_yaw])
+    assert not same_mission(items, items[:2])
+    assert not same_mission(items, [*items[:2], replace(items[2], z=items[2].z + 0.5)])
+    assert not same_mission(items, [*items[:2], replace(items[2], param1=1.0)])

@@ -34,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--controller", default="cismc", help=f"control law: {', '.join(LAWS)} [cismc]")
     g.add_argument("--gains", default=None, metavar="PATH",
                    help="gains YAML for the chosen law [configs/controllers/<law>.yaml]")
+    g.add_argument("--aftc-config", default=None, metavar="PATH",
+                   help="law aftc's fault detection and reconfiguration parameters [configs/controllers/aftc.yaml]")
     g.add_argument("--pid-preset", default="per-degree",
                    help=f"reading of Table 4's PID gains: {', '.join(pid_presets())} [per-degree]")
     g.add_argument("--reference", default="ramp", help=f"how Table 3 moves between its points: "
@@ -80,7 +82,7 @@ def config_from_args(a: argparse.Namespace) -> CompanionConfig:
         raise ValueError(f"--controller {a.controller!r} is not known; allowed: {', '.join(LAWS)}")
     gains = {"cismc_gains": a.gains} if a.controller == "cismc" else {"pid_gains": a.gains}
     ctl = ControllerConfig(law=a.controller, pid_preset=a.pid_preset, reference=a.reference,
-                           yaw_for_inversion=a.yaw_inversion, filter_tau=a.filter_tau, **gains)
+                           yaw_for_inversion=a.yaw_inversion, filter_tau=a.filter_tau, aftc=a.aftc_config, **gains)
     mqtt = None
     if a.mqtt:
         mqtt = MqttConfig.from_url(a.mqtt, ca_file=a.mqtt_ca, cert_file=a.mqtt_cert, key_file=a.mqtt_key,

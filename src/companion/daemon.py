@@ -52,7 +52,7 @@ from companion.state_input import STATE_MESSAGES, MeasuredState, StateAssembler
 from companion.stats import LoopStats
 from quadrotor.airframe import load_airframe
 from quadrotor.geodetic import Home
-from quadrotor.mission import MissionError, MissionItem, Schedule, schedule_from_items
+from quadrotor.mission import MissionError, MissionItem, Schedule, same_mission, schedule_from_items
 from quadrotor.wire import STATE_SOURCES, decode_hil
 
 log = logging.getLogger("companion")
@@ -156,6 +156,7 @@ class Companion:
         self.last_state: MeasuredState | None = None
         self._last_state_wall = 0.0
         self._answered_at = -math.inf  # perf_counter of the last answer sent
+        self._resumable = False  # flying when the heartbeats were lost: resume, do not restart, when they come back
         self.fault: dict[str, float] = {}
         self._param_waiters: dict[str, asyncio.Future[float]] = {}
         self._tasks: set[asyncio.Task[Any]] = set()
@@ -355,6 +356,7 @@ class Companion:
         if self.vehicle_seen and not self.vehicle_lost and addr != self._vehicle_addr:
             # the same system from another address: the autopilot restarted (a new ephemeral port)
             self.event("disconnected", reason="the vehicle now talks from another address (restart)")
+            self._resumable = False
             self.vehicle_lost = True
             self.armed = False
             self._update_flying()
@@ -377,10 +379,13 @@ class Companion:
             self.event("armed")
             self._want_download("vehicle armed")
         elif not armed and self.armed:
+            self._resumable = False
             self.event("disarmed")
             self._flush_record()
         self.armed = armed
         self.mode_mission = px4_mode_is_mission(int(msg.custom_mode))
+        if not (armed and self.mode_mission):
+            self._resumable = False  # disarmed or out of the mission while we could not hear it: a new start
         self._update_flying()
 
     def _update_flying(self) -> None:
@@ -390,10 +395,21 @@ class Companion:
             return
         self.flying = flying
         if flying:
+            st = self.last_state
+            if self._resumable:
+                # Back after lost heartbeats, the same vehicle armed in the same mission: the controller, its
+                # integrators and the record carry on. (A vehicle that restarted the mission sends t = 0, and the
+                # lockstep rules then start the controller from zero.)
+                self._resumable = False
+                self.event("mission_resumed", controller=self.controller.config.law,
+                           t_us=self.responder.last_t_us)
+                # the vehicle waits on (lockstep) or keeps sending its newest state: answer it now
+                if st is not None and time.monotonic() - self._last_state_wall < 0.2:
+                    self._on_state(st, time.perf_counter())
+                return
             self.responder.start_mission()
             self._aftc_status = (0, 0)
             self.event("mission_started", controller=self.controller.config.law)
-            st = self.last_state
             # The plant sends the first state of a mission just before the heartbeat that says AUTO.MISSION; answer
             # it now instead of after the plant's resend timeout.
             if st is not None and st.t_us == 0 and time.monotonic() - self._last_state_wall < 0.2:
@@ -451,6 +467,9 @@ class Companion:
                                                                  mavlink.MAV_STATE_ACTIVE, 3))
             if self.vehicle_seen and not self.vehicle_lost and \
                     time.monotonic() - self.last_heartbeat > self.cfg.link_timeout_s:
+                # heartbeats lost, nothing else known: if the same vehicle comes back flying the same mission, the
+                # controller carries on from where it was (see _update_flying)
+                self._resumable = self.flying
                 self.vehicle_lost = True
                 self.armed = False
                 self._update_flying()
@@ -482,9 +501,10 @@ class Companion:
                 self._download_wanted.set()
                 continue
             self.downloads += 1
-            changed = self.items != items
+            changed = self.items is None or not same_mission(self.items, items)
             self.items, self.schedule = items, schedule
             if changed:
+                self._resumable = False  # another mission: flown from its start
                 self.controller.set_schedule(schedule)
             self.mission_ready = True
             self.event("mission_downloaded", count=len(items), end_time_s=schedule.end_time, changed=changed)

@@ -105,6 +105,8 @@ def companion_args(sc: Scenario, port: int, out: Path, mqtt: str | None, log_lev
     gains = c.cismc_gains if c.law == "cismc" else c.pid_gains
     if gains:
         a.append(f"--gains={gains}")
+    if c.aftc:
+        a.append(f"--aftc-config={Path(c.aftc).resolve()}")  # the companion may run in another directory
     if mqtt:
         a.append(f"--mqtt={mqtt}")
     return a

@@ -109,6 +109,20 @@ def validate_item(item: MissionItem) -> None:
         raise MissionError(f"{where}: yaw (param4) = {item.param4!r} must be finite, or NaN for 'unchanged'")
 
 
+def same_mission(a: list[MissionItem] | tuple[MissionItem, ...],
+                 b: list[MissionItem] | tuple[MissionItem, ...]) -> bool:
+    """The same mission: the same items in the same order, whichever one is ``current`` (a vehicle moves that flag
+    as it flies the mission, so two downloads of one mission differ in it); NaN parameters equal NaN."""
+    if len(a) != len(b):
+        return False
+
+    def key(i: MissionItem) -> tuple[object, ...]:
+        return (i.seq, i.command, i.frame, *("nan" if math.isnan(v) else v for v in (i.param1, i.param2, i.param3,
+                i.param4, i.z)), i.x, i.y, i.autocontinue)
+
+    return all(key(p) == key(q) for p, q in zip(a, b, strict=True))
+
+
 def schedule_from_items(items: list[MissionItem] | tuple[MissionItem, ...], home: Home,
                         initial_yaw_enu: float = 0.0) -> Schedule:
     """The timed set-points a mission encodes (see the module docstring for the convention)."""

@@ -15,6 +15,7 @@ BAD = {
     ("--mqtt", "http://broker"): "scheme must be mqtt:// or mqtts://",
     ("--connect", "tcp:127.0.0.1:5760"): "connection 'tcp:127.0.0.1:5760' is not supported; allowed: udpin:",
     ("--poll", "-1"): "poll time -1.0 ms is out of range; allowed [0, 100]",
+    ("--aftc-config", "/nonexistent/aftc.yaml"): "aftc file '/nonexistent/aftc.yaml' does not exist",
 }
 
 

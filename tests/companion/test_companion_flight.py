@@ -257,3 +257,33 @@ def test_companion_can_be_the_one_that_calls(procs):
     finally:
         f.gcs.close()
     assert_matches_in_process(f.plant_record, f.companion_record, items=items)
+
+
+def test_lost_heartbeats_mid_mission_resume_the_flight_bit_identically(procs):
+    """The plant is frozen (SIGSTOP) mid-mission until the companion, with --link-timeout 0.2 s, calls the vehicle
+    lost; thawed, it heartbeats again as the same vehicle, armed, in the same mission, and the companion resumes:
+    the controller, its integrators and the record carry on, so the lockstep flight is still the in-process one,
+    bit for bit, instead of a second mission started from a reset controller at t > 0."""
+    import signal
+
+    items = square_items()
+    f = start_flight(procs, items, companion_args=("--link-timeout", "0.2"))
+    try:
+        f.start_mission()
+        f.fly_until(10.0)
+        # (before the mission, at the plant's 1 Hz heartbeat, the companion may have called it lost already)
+        lost = f.companion.log().count("event disconnected")
+        f.plant.popen.send_signal(signal.SIGSTOP)
+        try:
+            wait_log(f.companion, "event disconnected", 15.0, count=lost + 1)
+        finally:
+            f.plant.popen.send_signal(signal.SIGCONT)
+        wait_log(f.companion, "event mission_resumed", 15.0)
+        f.fly_until(20.0)
+        f.finish()
+    finally:
+        f.gcs.close()
+    log = f.companion.log()
+    assert log.count("event mission_started") == 1 and log.count("event mission_resumed") == 1
+    n, _ = assert_matches_in_process(f.plant_record, f.companion_record, items=items)
+    assert n * 0.004 >= 20.0

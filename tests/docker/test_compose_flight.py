@@ -310,6 +310,12 @@ def test_companion_restarted_mid_flight_reconnects(compose: ComposeProject, tmp_
     if failsafe:
         assert not summary["completed"] and "failsafe" in (summary.get("end") or ""), summary.get("end")
         assert code != 0
-    else:  # the restart beat COM_OF_LOSS_T: the flight went on, and in lockstep it is the clean flight
+    else:
+        # The restart beat COM_OF_LOSS_T and the flight went on. The new companion process has none of the old one's
+        # controller state (integrators, filter), so it takes over from zero at t > 0: the same scenario, not the
+        # same bits (seen: RMS 0.0190 m against the clean 0.0200 m). It must still fly the square as well.
         assert code == 0 and summary["completed"], (code, summary.get("end"))
-        _assert_same_flight(summary, in_process)
+        for k in ("completed", "crash", "flown_s", "duration_s", "fault"):
+            assert summary.get(k) == in_process.get(k), (k, summary.get(k), in_process.get(k))
+        assert summary["rms_position_error_m"] <= 1.5 * in_process["rms_position_error_m"]
+        assert summary["max_position_error_m"] <= 1.5 * in_process["max_position_error_m"]

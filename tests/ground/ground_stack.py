@@ -135,7 +135,7 @@ def compare_with_simulate(flight_dir: Path, argv: list[str]) -> None:
         problems.append(f"flight.csv differs from simulate's from row {k} (t = {a[k, 0]:g} s) in {', '.join(cols[:6])}"
                         f"; max |dx| over the flight {np.nanmax(np.abs(a[:n, 1:13] - b[:n, 1:13])):.3g}")
     for k in ("controller", "fault", "duration_s", "settings"):
-        if ref.summary[k] != summary.get(k):
+        if json.loads(json.dumps(ref.summary[k])) != summary.get(k):  # as summary.json holds it (tuples are lists)
             problems.append(f"summary[{k!r}] differs from simulate's")
     assert not problems, "the stack flight is not simulate's:\n- " + "\n- ".join(problems)
 

@@ -238,3 +238,23 @@ def test_sigterm_while_the_daemons_start_stops_them_too(tracker, tmp_path):
     assert p.returncode == 143, err
     assert_children_gone(out, timeout_s=0.5)
     assert not (out / "summary.json").exists()
+
+
+def test_an_aftc_config_reaches_the_companion(tracker, tmp_path):
+    """``--aftc-config`` is forwarded to the companion: with fault detection from the attitude residual instead of
+    the ESC rpm, the stack flight is still simulate's with the same file, and its report names that source."""
+    from quadrotor.resources import configs_dir
+
+    text = (configs_dir() / "controllers" / "aftc.yaml").read_text()
+    assert "  source: esc " in text
+    cfg = tmp_path / "aftc-residual.yaml"
+    cfg.write_text(text.replace("  source: esc ", "  source: residual "))
+    argv = ["--controller", "aftc", "--airframe", "physical", "--gamma", "0.6", "--fault-time", "3", "--duration", "8",
+            "--aftc-config", str(cfg)]
+    out = tmp_path / "fly"
+    r = tracker.quadftc(["fly", *argv, "--out", str(out), "--no-plots"], out)
+    assert r.code in (0, 1), r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    rep = summary["aftc"]
+    assert rep["fdi_source"] == "residual" and rep["residual"] is not None and rep["detected"] == rep["residual"], rep
+    compare_with_simulate(out, argv)

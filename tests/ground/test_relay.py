@@ -277,7 +277,7 @@ FLY_TIMEOUT_S = 240.0
 
 
 def _fly_through_relay(tracker, tmp_path: Path, name: str, relay_args: list[str], realtime: bool = False,
-                       resend_ms: str = "5", link_timeout: tuple[str, ...] = ("--link-timeout", "10"),
+                       resend_ms: str = "5", link_timeout: tuple[str, ...] = (),
                        plant_extra: list[str] | None = None) -> dict:
     """Relay, plant (companion link to the relay), companion (behind the relay), then ``quadftc fly --connect`` as
     the ground station with both records. Returns the summary, the plant record's bytes, the relay's counts."""
@@ -301,9 +301,8 @@ def _fly_through_relay(tracker, tmp_path: Path, name: str, relay_args: list[str]
     _wait_text(d / "relay.log", "listening on", relay, TIMEOUT_S)
     start("plant.log", ["sitl_plant", "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--companion",
                         f"udpout:127.0.0.1:{relay_port}", "--record", str(rec_p), *clock, *(plant_extra or [])])
-    # the companion calls the vehicle lost after --link-timeout without a heartbeat (3 s by default) and then starts
-    # the mission over with a reset controller; at 20 % loss three heartbeats in a row (one per wall second while
-    # lockstep is slower than real time) are lost often enough to see it in a 40 s run (docs/relay.md)
+    # at 20 % loss three heartbeats in a row can be lost (the companion's default --link-timeout is 3 s): it calls the
+    # vehicle lost and, when the heartbeat is back, resumes the mission where it was, so the flight is still the same
     companion = start("companion.log", ["companion", "--connect", f"udpin:127.0.0.1:{comp_port}", "--record",
                                         str(rec_c), *link_timeout])
     _wait_text(d / "companion.log", "event connected", companion, 30)  # the companion hears the plant via the relay
