@@ -68,22 +68,34 @@ def test_latencies_beyond_the_histogram_keep_their_true_maximum():
     assert DeadlineMonitor(0.004).as_dict()["latency_p99_us"] is None
 
 
+def _read_late(link: Link, tx: socket.socket, payload: bytes, late_s: float) -> tuple[float, float, float, bytes]:
+    """Send ``payload`` to ``link``, let it wait ``late_s`` on the socket, read it: (sent, arrived, read, data)."""
+    t_send = time.monotonic()
+    tx.sendto(payload, link.local_address)
+    assert select.select([link.sock], [], [], 5.0)[0], "the datagram never arrived"
+    t_arrived = time.monotonic()
+    while time.monotonic() < t_arrived + late_s:  # the loop reads it late
+        pass
+    got = link.recv()
+    assert got is not None
+    return t_send, t_arrived, time.monotonic(), got[0]
+
+
 def test_an_answer_is_timed_from_its_arrival_not_from_when_it_was_read():
     link = Link("companion", "udpout:127.0.0.1:9", 1, 1, 1)  # bound to a free loopback port
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         assert link.stamp_arrivals()
-        t_send = time.monotonic()
-        tx.sendto(b"\xfd answer", link.local_address)
-        assert select.select([link.sock], [], [], 5.0)[0], "the datagram never arrived"
-        t_arrived = time.monotonic()
-        while time.monotonic() < t_arrived + 0.05:  # the loop reads it 50 ms late
-            pass
-        got = link.recv()
-        t_read = time.monotonic()
+        # Linux turns receive stamping on for the whole stack lazily (a deferred static key): until then the
+        # kernel stamps a datagram when it is read. Wait, boundedly, until arrivals are stamped.
+        for _ in range(200):
+            t_send, t_arrived, t_read, data = _read_late(link, tx, b"warm-up", 0.005)
+            if link.rx_monotonic <= t_arrived + 1e-3:
+                break
+        t_send, t_arrived, t_read, data = _read_late(link, tx, b"\xfd answer", 0.05)
     finally:
         tx.close()
         link.close()
-    assert got is not None and got[0] == b"\xfd answer"
+    assert data == b"\xfd answer"
     assert t_send - 1e-3 <= link.rx_monotonic <= t_arrived + 1e-3
     assert t_read - link.rx_monotonic >= 0.05
