@@ -63,6 +63,7 @@ FAULT_PARAMS = ("SIM_FAULT_KIND", "SIM_FAULT_GAMMA", "SIM_FAULT_T", "SIM_FAULT_M
 PARAM_TIMEOUT_S = 0.5
 PARAM_RETRIES = 3
 DOWNLOAD_RETRY_S = 1.0
+RECORD_FLUSH_S = 0.25
 FORCE_DISARM = 21196.0  # PX4/ArduPilot magic number for MAV_CMD_COMPONENT_ARM_DISARM param2
 STATUSTEXT_LEN = 50
 ESC_LAWS = ("aftc",)  # laws whose fault detection reads ESC_TELEMETRY_1_TO_4
@@ -209,7 +210,8 @@ class Companion:
                 log.info("companion on %s (%s, %s state, %g Hz), waiting for system %d", self.cfg.connect,
                          self.cfg.controller.law, self.cfg.state_source, self.cfg.rate_hz, self.cfg.target_system)
                 async with asyncio.TaskGroup() as tg:
-                    workers = [tg.create_task(self._heartbeat_loop()), tg.create_task(self._download_loop())]
+                    workers = [tg.create_task(self._heartbeat_loop()), tg.create_task(self._download_loop()),
+                               tg.create_task(self._record_flush_loop())]
                     if self.mqtt is not None:
                         workers.append(tg.create_task(self.mqtt.run()))
                         workers.append(tg.create_task(self._telemetry_loop()))
@@ -475,6 +477,13 @@ class Companion:
                 self._update_flying()
                 self.event("disconnected", after_s=self.cfg.link_timeout_s)
             await asyncio.sleep(min(1.0, self.cfg.link_timeout_s / 3.0))
+
+    async def _record_flush_loop(self) -> None:
+        """The record reaches the disk within RECORD_FLUSH_S whatever happens: a ground station reading it after the
+        flight (``quadftc fly --connect``) must not depend on our hearing the disarm over a lossy link."""
+        while True:
+            await asyncio.sleep(RECORD_FLUSH_S)
+            self._flush_record()
 
     def _want_download(self, why: str) -> None:
         log.debug("mission download wanted: %s", why)

@@ -2,7 +2,8 @@
 
 The ground merges it with the plant's record by ``t_us``. Like the plant's record, each mission starts the file
 anew (truncated, header first), so the two always describe the same flight. Rows are buffered and written in
-blocks, when the mission stops (disarm) and at shutdown (SIGTERM), so the control loop does not wait on the disk.
+blocks, when the mission stops (disarm), at least every 0.25 s of wall time (``daemon.RECORD_FLUSH_S``) and at
+shutdown (SIGTERM), so the control loop does not wait on the disk and a reader after the flight gets every row.
 """
 
 from __future__ import annotations

@@ -287,3 +287,30 @@ def test_lost_heartbeats_mid_mission_resume_the_flight_bit_identically(procs):
     assert log.count("event mission_started") == 1 and log.count("event mission_resumed") == 1
     n, _ = assert_matches_in_process(f.plant_record, f.companion_record, items=items)
     assert n * 0.004 >= 20.0
+
+
+def test_the_record_reaches_the_disk_while_the_vehicle_still_flies(procs):
+    """Rows are written in blocks of 2500 (10 s), at disarm and at least every 0.25 s: with the plant frozen at
+    t ~ 5 s (no disarm, no block full, the link not yet called lost), the first seconds are on disk within 1 s."""
+    import signal
+
+    from companion.record import read_record
+
+    f = start_flight(procs, square_items())
+    try:
+        f.start_mission()
+        f.fly_until(5.0)
+        f.plant.popen.send_signal(signal.SIGSTOP)
+        try:
+            deadline = time.monotonic() + 1.0  # under the companion's 3 s link timeout
+            rows = 0
+            while time.monotonic() < deadline and rows < 1250:
+                time.sleep(0.05)
+                rows = len(read_record(f.companion_record)[0])
+            assert "event disconnected" not in f.companion.log()
+        finally:
+            f.plant.popen.send_signal(signal.SIGCONT)
+        assert rows >= 1250, f"{rows} rows on disk at t >= 5 s"
+        f.finish()
+    finally:
+        f.gcs.close()
