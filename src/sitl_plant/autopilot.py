@@ -29,7 +29,7 @@ from sitl_plant.commands import Commands
 from sitl_plant.deadlines import DeadlineMonitor
 from sitl_plant.failsafe import ACTION_NAMES, Failsafe
 from sitl_plant.fault import Fault
-from sitl_plant.framing import parse_hil_actuator_controls
+from sitl_plant.framing import MAGIC_V2, parse_hil_actuator_controls
 from sitl_plant.links import Address, Link
 from sitl_plant.lockstep import LockstepCounters, StatePacker, clamp_controls
 from sitl_plant.mav import mavlink as mav
@@ -521,6 +521,18 @@ class Autopilot:
         elif t.startswith("MISSION_"):
             self.missions.handle(m, (link, addr, m.get_srcSystem(), m.get_srcComponent()),
                                  lambda msg: link.send(msg, addr))
+        elif t == "STATUSTEXT" and link is self.companion:
+            self._forward_to_ground(m)
+
+    def _forward_to_ground(self, m: Any) -> None:
+        """The companion's STATUSTEXT to every ground link, unchanged (its own system and component id and, if it
+        signed it, its signature), as PX4 forwards between its MAVLink instances, so a ground station shows what the
+        companion says. An unsigned frame does not go to a signed link, whose ground would rightly drop it."""
+        frame = bytes(m.get_msgbuf())
+        signed = frame[0] == MAGIC_V2 and bool(frame[2] & 0x01)  # MAVLINK_IFLAG_SIGNED
+        for lk in self.links:
+            if lk is not self.companion and (signed or not lk.signed):
+                lk.send_raw(frame)
 
     def _drain(self, link: Link) -> None:
         fast = link is self.companion and not link.signed

@@ -23,6 +23,9 @@ TELEMETRY_KEYS = {"t", "t_us", "wall_time", "position", "velocity", "attitude", 
                   "w2", "w2_normalised", "fault", "controller", "armed", "flying", "mission", "loop"}
 
 
+ONSET_S = 30.0  # the injected fault's onset, mission seconds
+
+
 def test_telemetry_commands_fault_and_a_broker_restart_leave_the_flight_bit_identical(procs):
     port = free_tcp_port()
     broker = procs.mosquitto(port)  # raises (the test fails) if Mosquitto cannot start
@@ -40,11 +43,12 @@ def test_telemetry_commands_fault_and_a_broker_restart_leave_the_flight_bit_iden
                  "three error events")
         f.start_mission()
         f.fly_until(0.5)
-        # onset well after the command: lockstep outruns the wall clock, and the confirmation takes wall time
-        sub.publish("quadftc/1/cmd", json.dumps({"cmd": "inject_fault", "motor": 1, "gamma": 0.3, "onset_s": 20.0,
+        # onset well after the command: lockstep outruns the wall clock (30x: ~1 s of wall time to the onset), and
+        # the confirmation takes wall time
+        sub.publish("quadftc/1/cmd", json.dumps({"cmd": "inject_fault", "motor": 1, "gamma": 0.3, "onset_s": ONSET_S,
                                                  "id": "f1"}))
         done = sub.wait(lambda: sub.events("fault_injected"), 10.0, "fault_injected")[0]
-        assert done["id"] == "f1" and done["t"] < 20.0  # confirmed by the plant before the onset
+        assert done["id"] == "f1" and done["t"] < ONSET_S  # confirmed by the plant before the onset
         assert done["params"]["SIM_FAULT_MOT"] == 1.0 and done["params"]["SIM_FAULT_GAMMA"] == float(np.float32(0.3))
         f.fly_until(3.0)
         broker.kill()  # the broker dies mid-flight
@@ -52,7 +56,7 @@ def test_telemetry_commands_fault_and_a_broker_restart_leave_the_flight_bit_iden
         broker = procs.mosquitto(port)
         t_back = time.monotonic()
         sub.wait(lambda: sub.of("/telemetry", since=t_back), 15.0, "telemetry after the broker came back")
-        f.fly_until(42.0)
+        f.fly_until(48.0)  # the square ends at 40 s, then holds: telemetry well after the onset
         f.finish()
     finally:
         f.gcs.close()
@@ -61,12 +65,12 @@ def test_telemetry_commands_fault_and_a_broker_restart_leave_the_flight_bit_iden
     header, rec, _ = read_plant_record(f.plant_record)
     cap1 = rec[:, header.index("w2_cap_1")]
     t = rec[:, 0] * 1e-6
-    assert (cap1[t < 20.0] == 800.0).all()
-    assert (cap1[t >= 20.0] == (1.0 - float(np.float32(0.3))) * 800.0).all()
+    assert (cap1[t < ONSET_S] == 800.0).all()
+    assert (cap1[t >= ONSET_S] == (1.0 - float(np.float32(0.3))) * 800.0).all()
     assert any("fault: motor 1 hard-over" in e["text"] for e in sub.events("fault_onset"))
     # and the whole flight equals the in-process loop with that fault, the broker outage notwithstanding
     n = len(rec)
-    xs, w2s, _, _ = in_process_flight(n, fault=Fault.hard_over(1, float(np.float32(0.3)), 20.0))
+    xs, w2s, _, _ = in_process_flight(n, fault=Fault.hard_over(1, float(np.float32(0.3)), ONSET_S))
     np.testing.assert_array_equal(rec[:, 1:13], xs)
     np.testing.assert_array_equal(rec[:, 13:17], w2s)
     stats = json.loads(f.stats_path.read_text())
@@ -79,14 +83,20 @@ def test_telemetry_commands_fault_and_a_broker_restart_leave_the_flight_bit_iden
         assert len(p["position"]) == 3 and len(p["w2"]) == 4 and len(p["u"]) == 4
     flying = [p for p in tel if p["flying"]]
     assert flying and all(p["controller"]["law"] == "cismc" for p in flying)
-    late = [p for p in flying if p["t"] > 22.0]
+    late = [p for p in flying if p["t"] > ONSET_S + 1.0]
     assert late and late[-1]["fault"]["active"] and late[-1]["fault"]["motor"] == 1
     times = [t for t, _ in sub.of("/telemetry")]
     span = times[-1] - times[0]
     print(f"telemetry: {len(times)} messages in {span:.2f} s wall = {len(times) / span:.1f} Hz (20 Hz asked)")
     for name in ("connected", "armed", "mission_started", "mission_item_reached", "disarmed"):
         assert sub.events(name), name
-    assert [e["seq"] for e in sub.events("mission_item_reached")][-5:] == [0, 1, 2, 3, 4]
+    # The companion queued every event through the outage and dropped none. A subscriber can still miss one: the
+    # restarted broker keeps no sessions, and an event the companion hands it before the subscriber has subscribed
+    # again has nobody to go to (lockstep at 30x reaches the next item in ~0.1 s of wall time). What it gets is in
+    # order, from the first item to the last.
+    assert stats["mqtt"]["events_dropped"] == 0
+    reached = [e["seq"] for e in sub.events("mission_item_reached")]
+    assert reached == sorted(set(reached)) and reached[0] == 0 and reached[-1] == 4, reached
 
 
 def test_controller_switch_in_flight_is_bumpless_and_disarm_commands_reach_the_plant(procs):

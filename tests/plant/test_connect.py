@@ -245,3 +245,17 @@ def test_item_int_helper_round_trip():
     it = hover_items()[1]
     m = item_int(it)
     assert (m.seq, m.x, m.y, m.z, m.param1) == (1, it.x, it.y, it.z, it.param1)
+
+
+def test_the_companions_statustext_reaches_the_ground_station(start_plant):
+    """The plant forwards what the companion says (STATUSTEXT) to the ground unchanged: the same text, severity and
+    sender (the companion's system and component id), as PX4 forwards between its MAVLink links."""
+    p = start_plant()
+    p.comp.send(M.MAVLink_statustext_message(M.MAV_SEVERITY_WARNING, b"AFTC: motor 1 cap 320 reallocated", 0, 0))
+    sev, text = p.gcs.expect_text("AFTC: motor 1")
+    assert (sev, text) == (M.MAV_SEVERITY_WARNING, "AFTC: motor 1 cap 320 reallocated")
+    (m,) = p.gcs.find("STATUSTEXT", lambda m: m.text.startswith("AFTC"))
+    assert (m.get_srcSystem(), m.get_srcComponent()) == (1, 196)
+    # and nothing goes back to where it came from
+    p.comp.collect(0.3)
+    assert not p.comp.find("STATUSTEXT", lambda m: m.text.startswith("AFTC"))

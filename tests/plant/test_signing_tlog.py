@@ -37,6 +37,11 @@ def test_signed_links_reject_unsigned_and_wrong_key(start_plant):
     g.send(M.MAVLink_param_request_read_message(1, 1, b"SIM_FAULT_GAMMA", -1))
     assert g.expect("PARAM_VALUE", cond=lambda m: m.param_id == "SIM_FAULT_GAMMA").param_value == 0.0
     assert not g.expect("HEARTBEAT").base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    # what the signed companion says reaches the ground, its signature intact
+    c.send(M.MAVLink_statustext_message(M.MAV_SEVERITY_INFO, b"companion: signed hello", 0, 0))
+    g.expect_text("companion: signed hello")
+    (said,) = g.find("STATUSTEXT", lambda m: m.text == "companion: signed hello")
+    assert said.get_signed() and said.get_srcComponent() == 196
     # the signed companion flies in lockstep (pymavlink's packer, not the unsigned fast path)
     assert upload(g, hover_items()) == M.MAV_MISSION_ACCEPTED
     arm_and_start(g)
