@@ -196,11 +196,7 @@ class MavLink:
             self.stats.tx_errors += 1
             log.warning("cannot send HIL_ACTUATOR_CONTROLS: %s", exc)
             return False
-        mav.seq = (mav.seq + 1) % 256
-        mav.total_packets_sent += 1
-        mav.total_bytes_sent += len(buf)
-        self._transport.sendto(buf, self.peer)
-        self.stats.tx_messages += 1
+        self._transmit(buf)
         return True
 
     def send(self, msg: Any) -> bool:
@@ -208,12 +204,20 @@ class MavLink:
         if self._transport is None or self.peer is None:
             return False
         try:
-            buf = msg.pack(self.mav)
-            self.mav.seq = (self.mav.seq + 1) % 256  # pack() leaves the sequence number to the sender
-            self._transport.sendto(buf, self.peer)
+            self._transmit(msg.pack(self.mav))
         except (OSError, ValueError, TypeError) as exc:  # a bad value must not take the loop down
             self.stats.tx_errors += 1
             log.warning("cannot send %s: %s", msg.get_type(), exc)
             return False
-        self.stats.tx_messages += 1
         return True
+
+    def _transmit(self, buf: bytes) -> None:
+        """One packed frame to the vehicle, and the bookkeeping pymavlink's own ``send`` does (``pack`` does not
+        advance the sequence number)."""
+        assert self._transport is not None and self.peer is not None
+        mav = self.mav
+        mav.seq = (mav.seq + 1) % 256
+        mav.total_packets_sent += 1
+        mav.total_bytes_sent += len(buf)
+        self._transport.sendto(buf, self.peer)
+        self.stats.tx_messages += 1

@@ -121,7 +121,7 @@ class Autopilot:
         self.links: list[Link] = []
         self.companion = self._open("companion", cfg.companion, 1)
         # answers are timed from their arrival on the socket, not from when this loop got round to reading them
-        self.companion_stamped = self.companion.stamp_arrivals()
+        self.companion.stamp_arrivals()
         self.gcs = self._open("gcs", cfg.gcs, 2)
         self.gcs_listen = self._open("gcs-listen", cfg.gcs_listen, 3) if cfg.gcs_listen else None
         self.streams = {lk: Streams(COMPANION_DEFAULT_HZ if lk is self.companion else GCS_DEFAULT_HZ,
@@ -512,8 +512,7 @@ class Autopilot:
         t = m.get_type()
         if t == "HIL_ACTUATOR_CONTROLS":
             if link is self.companion:
-                self._on_controls(m.time_usec, m.controls, m.mode,
-                                  link.rx_monotonic if self.companion_stamped else time.monotonic())
+                self._on_controls(m.time_usec, m.controls, m.mode, link.rx_monotonic)
         elif t in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             self._on_param(m, link, addr)
         elif t in ("COMMAND_LONG", "COMMAND_INT"):
@@ -536,7 +535,6 @@ class Autopilot:
 
     def _drain(self, link: Link) -> None:
         fast = link is self.companion and not link.signed
-        stamped = self.companion_stamped
         for _ in range(512):
             got = link.recv()
             if got is None:
@@ -546,7 +544,7 @@ class Autopilot:
                 hac = parse_hil_actuator_controls(data)
                 if hac is not None:
                     link.log_rx_raw(data, addr)
-                    self._on_controls(hac[2], hac[3], hac[4], link.rx_monotonic if stamped else time.monotonic())
+                    self._on_controls(hac[2], hac[3], hac[4], link.rx_monotonic)
                     continue
             for m in link.parse(data, addr):
                 try:
@@ -604,18 +602,12 @@ class Autopilot:
         t = min(t, min(self._last_hb.values()) + 1.0)
         return max(0.0, t - now)
 
-    def _spin_to(self, slot: float) -> None:
-        """Real time: wait for the wall-clock slot of the next period without sleeping, reading the companion."""
+    def _read_companion_until(self, until: float, answer_only: bool) -> None:
+        """Read the companion's socket without sleeping until ``until`` (time.monotonic) or, with ``answer_only``
+        (lockstep), until the answer to the state sent has come. In real time: the spin to the next period's slot."""
         companion = self.companion
         monotonic = time.monotonic
-        while monotonic() < slot and not self.stop:
-            self._drain(companion)
-
-    def _poll_companion(self, until: float) -> None:
-        """Lockstep: read the companion's socket without sleeping until its answer has come (or ``until``)."""
-        companion = self.companion
-        monotonic = time.monotonic
-        while self._awaiting and not self.stop and monotonic() < until:
+        while not self.stop and monotonic() < until and (self._awaiting or not answer_only):
             self._drain(companion)
 
     def run(self) -> None:
@@ -637,10 +629,10 @@ class Autopilot:
             while not self.stop:
                 now = time.monotonic()
                 if self._awaiting and not self.self_paced and now - self._sent_at < self.cfg.poll_s:
-                    self._poll_companion(self._sent_at + self.cfg.poll_s)
+                    self._read_companion_until(self._sent_at + self.cfg.poll_s, answer_only=True)
                     now = time.monotonic()
                 if self.self_paced and self.stepping and 0.0 < self._next_step_wall - now <= self.cfg.spin_s:
-                    self._spin_to(self._next_step_wall)
+                    self._read_companion_until(self._next_step_wall, answer_only=False)
                     now = time.monotonic()
                 try:
                     ready, _, _ = select.select(list(fds), [], [], self._timeout(now))

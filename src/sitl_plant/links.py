@@ -110,7 +110,9 @@ class Link:
         self.tlog = tlog
         self.stats = LinkStats()
         self._stamped = False
-        self.rx_monotonic = 0.0  # with arrival stamps: when the last datagram reached the socket (time.monotonic)
+        # when the last datagram reached the socket (time.monotonic): the kernel's stamp with stamp_arrivals(),
+        # else when it was read
+        self.rx_monotonic = 0.0
 
     def stamp_arrivals(self) -> bool:
         """Have the kernel stamp each datagram's arrival (SO_TIMESTAMPNS), so a delay measured from it does not
@@ -144,9 +146,9 @@ class Link:
         except OSError:  # e.g. ICMP port unreachable reported on the socket: not a datagram
             return None
         self.stats.rx_datagrams += 1
+        mono = time.monotonic()
+        self.rx_monotonic = mono
         if self._stamped:
-            mono = time.monotonic()
-            self.rx_monotonic = mono
             for level, kind, cdata in anc:
                 if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(cdata) >= _TIMESPEC.size:
                     sec, nsec = _TIMESPEC.unpack_from(cdata)
