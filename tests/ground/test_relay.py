@@ -59,6 +59,20 @@ class _Sink(asyncio.DatagramProtocol):
             self.transport.sendto(data, addr)
 
 
+async def _until_read(relay: Relay, sink: _Sink, back: _Sink, sent: int, deadline: float) -> None:
+    """Flow control for the test's own sockets: wait (bounded) until every socket on the path has read what
+    reached it, so a loaded machine cannot overflow a loopback receive buffer and lose a datagram that the
+    relay did not decide to lose."""
+    loop = asyncio.get_running_loop()
+    while loop.time() < deadline:
+        s = relay.stats
+        if s.stopped_by or (s.p2c.received == sent and len(sink.got) == s.p2c.forwarded
+                            and (not sink.echo or s.c2p.received == len(sink.got))
+                            and len(back.got) == s.c2p.forwarded):
+            return
+        await asyncio.sleep(0.0005)
+
+
 async def _exchange(cfg_kw: dict, n: int, echo: bool = False, gap_every: int = 20,
                     sent_at: dict[int, float] | None = None):
     """Send datagrams 0..n-1 through a relay from a client socket to a sink (an echo server with ``echo``).
@@ -76,7 +90,7 @@ async def _exchange(cfg_kw: dict, n: int, echo: bool = False, gap_every: int = 2
                 sent_at[i] = time.monotonic()
             ct.sendto(b"%d:" % i + b"x" * 40, relay.listen_address)
             if i % gap_every == gap_every - 1:
-                await asyncio.sleep(0.001)  # let the sink keep up: no loss of the loopback's own
+                await _until_read(relay, sink, back, sent=i + 1, deadline=loop.time() + TIMEOUT_S)
         deadline = loop.time() + TIMEOUT_S
         want = relay.stats.p2c.received if not echo else None
         while loop.time() < deadline:  # until everything due has arrived (bounded)
