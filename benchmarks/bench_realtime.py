@@ -47,10 +47,27 @@ def timer_lateness(seconds: float, spin_s: float) -> np.ndarray:
     return late
 
 
+def steal_ms() -> float | None:
+    """CPU time the hypervisor has given to other guests while this VM's CPUs wanted it (``steal`` of
+    /proc/stat, all CPUs), in ms; None where the kernel does not report it. A stall of the whole VM is invisible
+    from inside except here."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+        return int(fields[8]) * 1e3 / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def _stolen(before: float | None) -> str:
+    after = steal_ms()
+    return "n/a" if before is None or after is None else f"{after - before:.0f} ms"
+
+
 def _line(label: str, late: np.ndarray) -> str:
     us = late * 1e6
     return (f"  {label:38s} p50 {np.percentile(us, 50):6.0f} us  p99 {np.percentile(us, 99):6.0f} us  max "
-            f"{us.max():6.0f} us  later than 1 ms: {int((us > 1000).sum())} of {len(us)}")
+            f"{us.max():6.0f} us  later than 1 ms: {int((us > 1000).sum())}, than a period: "
+            f"{int((us > PERIOD_S * 1e6).sum())} of {len(us)}")
 
 
 def main() -> int:
@@ -62,12 +79,14 @@ def main() -> int:
     out = a.out or Path(tempfile.mkdtemp(prefix="bench-realtime-"))
     env = dict(os.environ, PYTHONPATH=str(REPO / "src"), MAVLINK20="1")
     print(f"flying {a.seconds:g} s in real time ...", flush=True)
+    stolen0 = steal_ms()
     p = subprocess.run([sys.executable, "-m", "quadftc", "fly", "--realtime", "--duration", f"{a.seconds:g}",
                         "--no-plots", "--no-progress", "--out", str(out)], env=env, capture_output=True, text=True,
                        timeout=a.seconds * 3 + 120, check=False)
     if p.returncode != 0:
         print(p.stdout + p.stderr, file=sys.stderr)
         return 1
+    stolen_flight = _stolen(stolen0)
     s = json.loads((out / "summary.json").read_text())
     loop = s["plant_loop"]
     comp = s.get("companion_loop") or {}
@@ -79,9 +98,12 @@ def main() -> int:
     if comp:
         print(f"  companion compute per update: median {comp['compute']['median_us']:.1f} us, p99 "
               f"{comp['compute']['p99_us']:.1f} us; its own worst receive -> send {comp['max_latency_us']:.0f} us")
+    print(f"  CPU time stolen by the hypervisor meanwhile (/proc/stat steal, all CPUs): {stolen_flight}")
     print(f"baseline, a bare process pacing itself to {PERIOD_S * 1e3:g} ms for {a.baseline_seconds:g} s, same run:")
+    stolen0 = steal_ms()
     print(_line("timer wake-up alone", timer_lateness(a.baseline_seconds, 0.0)))
     print(_line("wake 0.5 ms early, spin to the slot", timer_lateness(a.baseline_seconds, 0.0005)))
+    print(f"  CPU time stolen by the hypervisor meanwhile: {_stolen(stolen0)}")
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; flight directory {out}")
     return 0
 
