@@ -36,6 +36,10 @@ READY_TIMEOUT_S = 60.0  # companion: start-up (a cold numba cache compiles its k
 START_HEARTBEAT_TIMEOUT_S = 60.0  # the plant fly starts: the same
 STALL_TIMEOUT_S = 10.0  # no mission time progress for this long (wall) = the stack has stalled
 EXTRA_PERIODS = 3  # periods the plant must fly beyond the end so that the end row is in its record
+# The watch looks at the flight at least every this much mission time (and at once on a crash or failsafe text).
+# Reading for a fixed wall time instead let a 30x lockstep flight run 1.5 s of mission time between looks, past
+# the end and past an error excursion.
+WATCH_STEP_S = 0.1
 
 
 class NotFlown(Exception):  # noqa: N818 - an outcome, not a bug
@@ -286,7 +290,8 @@ class FlightRunner:
         last_t, last_progress_wall = -1.0, time.monotonic()
         stop_at: float | None = None  # mission time at which to end (after an experiment crash)
         while True:
-            gcs.pump(0.05)
+            look_at = min(end_t, stop_at if stop_at is not None else math.inf, max(last_t, 0.0) + WATCH_STEP_S)
+            gcs.pump(0.05, lambda _m, at=look_at: v.mission_time_s >= at or v.ended_by_vehicle)
             now = time.monotonic()
             t = v.mission_time_s
             err = self.position_error(t, v.position_enu)

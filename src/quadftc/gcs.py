@@ -105,6 +105,12 @@ class VehicleView:
         return self.t_ms / 1000.0
 
     @property
+    def ended_by_vehicle(self) -> bool:
+        """The vehicle has said the flight is over: a crash (text or MAV_STATE_EMERGENCY) or its failsafe."""
+        return self.crash_text is not None or self.system_status == mavlink.MAV_STATE_EMERGENCY \
+            or self.failsafe_text is not None
+
+    @property
     def in_mission_mode(self) -> bool:
         return self.custom_mode == PX4_AUTO_MISSION
 
