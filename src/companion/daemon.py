@@ -289,9 +289,13 @@ class Companion:
             self._on_state(state, t_recv)
 
     def _on_message(self, msg: Any, t_recv: float) -> None:
+        kind = msg.get_type()
+        if kind in ("COMMAND_LONG", "COMMAND_INT") and msg.target_system == self.cfg.target_system \
+                and msg.target_component == COMPANION_COMPONENT_ID:
+            self._refuse_command(msg)
+            return
         if msg.get_srcSystem() != self.cfg.target_system:
             return
-        kind = msg.get_type()
         if kind in ("ATTITUDE", "LOCAL_POSITION_NED", "HIL_STATE_QUATERNION"):
             state = self.assembler.feed(msg)
             if state is not None:
@@ -326,6 +330,14 @@ class Companion:
             self.event("param_value", name=name, value=float(msg.param_value))
         elif kind == "COMMAND_ACK":
             self.event("command_ack", command=int(msg.command), result=int(msg.result))
+
+    def _refuse_command(self, msg: Any) -> None:
+        """A command addressed to this component (a ground station reaches it through the vehicle's routing) gets
+        the COMMAND_ACK the command protocol owes it, so the sender stops retrying: UNSUPPORTED, since the companion
+        takes its orders over MQTT. Commands for the vehicle are the vehicle's to answer."""
+        self.link.send(mavlink.MAVLink_command_ack_message(int(msg.command), mavlink.MAV_RESULT_UNSUPPORTED, 0, 0,
+                                                           msg.get_srcSystem(), msg.get_srcComponent()))
+        self.event("command_refused", command=int(msg.command), sender=[msg.get_srcSystem(), msg.get_srcComponent()])
 
     def _on_statustext(self, msg: Any) -> None:
         text = _text(msg.text)

@@ -28,6 +28,7 @@ except ImportError:  # pragma: no cover - fastcrc comes with pymavlink's depende
         return x25crc(data).crc  # type: ignore[no-any-return]
 
 MAGIC_V2 = 0xFD
+IFLAG_SIGNED = 0x01  # MAVLINK_IFLAG_SIGNED: a 13-byte signature follows the checksum
 HEADER_LEN = 10
 _CRC = struct.Struct("<H")
 
@@ -101,6 +102,11 @@ class FrameDecoder:
         return frames or None
 
 
+def is_signed(frame: bytes) -> bool:
+    """A MAVLink 2 frame that carries a signature."""
+    return len(frame) > 2 and frame[0] == MAGIC_V2 and bool(frame[2] & IFLAG_SIGNED)
+
+
 def split_frames(buf: bytes) -> list[bytes]:
     """Split a datagram of well-formed MAVLink 2/1 frames into frames (for the tlog); stops at the first junk."""
     out = []
@@ -108,7 +114,7 @@ def split_frames(buf: bytes) -> list[bytes]:
     while i < n:
         magic = buf[i]
         if magic == MAGIC_V2 and i + 3 <= n:
-            size = buf[i + 1] + 12 + (13 if buf[i + 2] & 1 else 0)
+            size = buf[i + 1] + 12 + (13 if buf[i + 2] & IFLAG_SIGNED else 0)
         elif magic == 0xFE and i + 2 <= n:
             size = buf[i + 1] + 8
         else:

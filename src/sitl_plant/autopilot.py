@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from mavframe import is_signed
 from quadrotor.airframe import load_airframe
 from quadrotor.geodetic import Home
 from quadrotor.wire import encode_hil, encode_standard_into
@@ -29,7 +30,7 @@ from sitl_plant.commands import Commands
 from sitl_plant.deadlines import DeadlineMonitor
 from sitl_plant.failsafe import ACTION_NAMES, Failsafe
 from sitl_plant.fault import Fault
-from sitl_plant.framing import MAGIC_V2, parse_hil_actuator_controls
+from sitl_plant.framing import parse_hil_actuator_controls
 from sitl_plant.links import Address, Link
 from sitl_plant.lockstep import LockstepCounters, StatePacker, clamp_controls
 from sitl_plant.mav import mavlink as mav
@@ -37,6 +38,7 @@ from sitl_plant.mission_server import MissionServer
 from sitl_plant.params import LOSS_HOLD, LOSS_LAND, LOSS_TERMINATE, ParamError, Params
 from sitl_plant.physics import Timing, Vehicle
 from sitl_plant.record import Record
+from sitl_plant.routing import Router
 from sitl_plant.telemetry import (
     COMPANION_DEFAULT_HZ,
     GCS_DEFAULT_HZ,
@@ -85,6 +87,8 @@ class PlantConfig:
     # process here starts a median 170 us and up to 3 ms late (benchmarks/bench_realtime.py); spinning the last
     # 0.5 ms makes it p99 20 us, for 1/8 of a core.
     spin_s: float = 0.0005
+    # MAVLink routing between the links (sitl_plant/routing.py), as PX4 SITL's MAV_x_FORWARD = 1
+    forward: bool = True
 
 
 def _warm_up_kernels(airframe: Any, timing: Timing, home: Home) -> None:
@@ -156,6 +160,7 @@ class Autopilot:
         self._statustext_id = 0
         self.overruns = 0
         self.deadlines = DeadlineMonitor(self.period_us * 1e-6)
+        self.router = Router(self.sysid, self.compid) if cfg.forward else None
 
     def _open(self, name: str, url: str, link_id: int) -> Link:
         lk = Link(name, url, self.sysid, COMPID, link_id, self.cfg.signing_key, self.tlog)
@@ -520,18 +525,19 @@ class Autopilot:
         elif t.startswith("MISSION_"):
             self.missions.handle(m, (link, addr, m.get_srcSystem(), m.get_srcComponent()),
                                  lambda msg: link.send(msg, addr))
-        elif t == "STATUSTEXT" and link is self.companion:
-            self._forward_to_ground(m)
 
-    def _forward_to_ground(self, m: Any) -> None:
-        """The companion's STATUSTEXT to every ground link, unchanged (its own system and component id and, if it
-        signed it, its signature), as PX4 forwards between its MAVLink instances, so a ground station shows what the
-        companion says. An unsigned frame does not go to a signed link, whose ground would rightly drop it."""
+    def _route(self, link: Link, addr: Address, m: Any) -> None:
+        src = (m.get_srcSystem(), m.get_srcComponent())
+        self.router.learn(link, addr, *src)
+        hops = self.router.hops(link, m.get_type(), src, getattr(m, "target_system", 0),
+                                getattr(m, "target_component", 0), self.links)
+        if not hops:
+            return
         frame = bytes(m.get_msgbuf())
-        signed = frame[0] == MAGIC_V2 and bool(frame[2] & 0x01)  # MAVLINK_IFLAG_SIGNED
-        for lk in self.links:
-            if lk is not self.companion and (signed or not lk.signed):
-                lk.send_raw(frame)
+        signed = is_signed(frame)
+        for lk, to in hops:
+            if signed or not lk.signed:
+                lk.send_raw(frame, to)
 
     def _drain(self, link: Link) -> None:
         fast = link is self.companion and not link.signed
@@ -548,6 +554,8 @@ class Autopilot:
                     continue
             for m in link.parse(data, addr):
                 try:
+                    if self.router is not None:
+                        self._route(link, addr, m)
                     self._dispatch(link, addr, m)
                 except Exception:  # one bad message must not take the vehicle down
                     log.exception("%s: error handling %s from %s", link.name, m.get_type(), addr)

@@ -42,6 +42,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="an extra listening GCS port, e.g. udpin:0.0.0.0:18570; each peer answered at its source")
     g.add_argument("--companion", default="udpout:127.0.0.1:14540", help="companion link [udpout:127.0.0.1:14540]")
     g.add_argument("--sysid", type=int, default=1, help="MAVLink system id 1-255 [1]")
+    g.add_argument("--forward", action=argparse.BooleanOptionalAction, default=True,
+                   help="MAVLink routing between the links, as PX4's MAV_x_FORWARD: the ground sees the companion's "
+                        "HEARTBEAT and STATUSTEXT, and messages addressed to a component heard on another link reach "
+                        "it (HIL_ACTUATOR_CONTROLS excepted; docs/plant.md) [--forward]")
     g.add_argument("--signing-key", default=None, metavar="KEY",
                    help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256, as MAVProxy); unsigned frames "
                         "are then rejected")
@@ -118,7 +122,7 @@ def config_from_args(a: argparse.Namespace) -> PlantConfig:
                        state_rate_hz=a.state_rate, tlog=a.tlog, record=a.record, signing_key=key,
                        resend_timeout_s=a.resend_timeout / 1000.0, loss_timeout_s=a.loss_timeout,
                        loss_action=LOSS_ACTIONS[a.loss_action], poll_s=a.poll / 1000.0, spin_s=a.spin / 1000.0,
-                       stats_path=a.stats)
+                       stats_path=a.stats, forward=a.forward)
 
 
 def main(argv: list[str] | None = None) -> int:

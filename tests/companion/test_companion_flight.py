@@ -12,6 +12,7 @@ from companion_stack import (
     Processes,
     free_udp_port,
     in_process_flight,
+    mavlink,
     read_plant_record,
     square_items,
     start_flight,
@@ -312,5 +313,33 @@ def test_the_record_reaches_the_disk_while_the_vehicle_still_flies(procs):
             f.plant.popen.send_signal(signal.SIGCONT)
         assert rows >= 1250, f"{rows} rows on disk at t >= 5 s"
         f.finish()
+    finally:
+        f.gcs.close()
+
+
+def test_the_ground_sees_the_companion_through_the_vehicle_and_a_command_to_it_is_answered(procs):
+    """Through the plant's routing: the companion's HEARTBEAT reaches the ground station as an onboard computer of
+    the vehicle's system, and a command the ground addresses to it comes back refused (COMMAND_ACK UNSUPPORTED, to
+    the sender), not left to time out; the plant's own commands are still the plant's."""
+    f = start_flight(procs)
+    try:
+        hb = f.gcs.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 191, 10.0,
+                            "the companion's heartbeat")
+        assert (hb.get_srcSystem(), hb.type, hb.autopilot) == (1, mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                               mavlink.MAV_AUTOPILOT_INVALID)
+        f.gcs.conn.mav.command_long_send(1, 191, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                         mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+        ack = f.gcs.wait_for(lambda m: m.get_type() == "COMMAND_ACK", 10.0, "the companion's COMMAND_ACK")
+        assert (ack.get_srcSystem(), ack.get_srcComponent()) == (1, 191)
+        assert (ack.command, ack.result) == (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_RESULT_UNSUPPORTED)
+        assert (ack.target_system, ack.target_component) == (255, 190)
+        wait_log(f.companion, "event command_refused", 5.0)
+        # the same command for the autopilot: answered by the autopilot alone
+        f.gcs.conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                         mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+        ack = f.gcs.wait_for(lambda m: m.get_type() == "COMMAND_ACK", 10.0, "the autopilot's COMMAND_ACK")
+        assert (ack.get_srcComponent(), ack.result) == (1, mavlink.MAV_RESULT_ACCEPTED)
+        f.gcs.wait_for(lambda m: m.get_type() == "AUTOPILOT_VERSION", 10.0, "AUTOPILOT_VERSION")
+        assert f.companion.log().count("event command_refused") == 1
     finally:
         f.gcs.close()

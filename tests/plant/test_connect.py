@@ -247,6 +247,78 @@ def test_item_int_helper_round_trip():
     assert (m.seq, m.x, m.y, m.z, m.param1) == (1, it.x, it.y, it.z, it.param1)
 
 
+def _barrier(peer: Peer, addr: tuple[str, int] | None = None) -> None:
+    """Return once the plant has handled everything ``peer`` sent before: its answer to a PARAM_REQUEST_READ comes
+    after it, on the same socket, and anything the plant forwarded meanwhile has reached the other peers' buffers
+    (loopback delivers at ``sendto``)."""
+    peer.send(M.MAVLink_param_request_read_message(1, 1, b"COM_OF_LOSS_T", -1), addr)
+    peer.expect("PARAM_VALUE", cond=lambda m: m.param_id == "COM_OF_LOSS_T")
+
+
+def _from(peer: Peer, sender: tuple[int, int], kind: str) -> list[bytes]:
+    peer.poll()
+    return [bytes(m.get_msgbuf()) for m in peer.find(kind, lambda m: (m.get_srcSystem(), m.get_srcComponent())
+                                                              == sender)]
+
+
+@pytest.mark.parametrize("forward", [True, False])
+def test_the_plant_routes_between_its_links_as_mavlink_routing_has_it(start_plant, forward):
+    """Broadcasts cross to every other link unchanged (the companion's HEARTBEAT to both ground stations, a ground
+    station's to the companion and the other ground station); addressed messages go only to where their addressee
+    was heard; messages for the autopilot and the actuator input stay put. With --no-forward nothing crosses."""
+    listen = free_udp_port()
+    p = start_plant("--gcs-listen", f"udpin:127.0.0.1:{listen}", *([] if forward else ["--no-forward"]))
+    qgc = Peer(sysid=254, compid=190)
+    p.peers.append(qgc)
+    at_listen = ("127.0.0.1", listen)
+    _barrier(qgc, at_listen)  # now a peer of the listening link, and heard as (254, 190)
+    gcs_hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3)
+    raw_qgc_hb = qgc.pack(gcs_hb)
+    qgc.send_raw(raw_qgc_hb)
+    comp_hb = p.comp.pack(M.MAVLink_heartbeat_message(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                      M.MAV_STATE_ACTIVE, 3))
+    p.comp.send_raw(comp_hb)
+    raw_gcs_hb = p.gcs.pack(gcs_hb)
+    p.gcs.send_raw(raw_gcs_hb)
+    for peer, addr in ((qgc, at_listen), (p.comp, None), (p.gcs, None)):
+        _barrier(peer, addr)  # every sender heard (the plant reads its sockets in no promised order)
+    # for the companion's component (heard on the companion link), from QGC; and the companion's answer to QGC
+    to_comp = qgc.pack(M.MAVLink_command_long_message(1, 196, M.MAV_CMD_REQUEST_MESSAGE, 0, 1, 0, 0, 0, 0, 0, 0))
+    qgc.send_raw(to_comp)
+    ack = p.comp.pack(M.MAVLink_command_ack_message(M.MAV_CMD_REQUEST_MESSAGE, M.MAV_RESULT_UNSUPPORTED, 0, 0,
+                                                    254, 190))
+    p.comp.send_raw(ack)
+    # for the autopilot; and the actuator input
+    p.gcs.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 1, 0, 0, 0, 0, 0, 0))
+    p.comp.send(M.MAVLink_hil_actuator_controls_message(0, [0.5] * 16, 0, 0))
+    for peer, addr in ((qgc, at_listen), (p.comp, None), (p.gcs, None)):
+        _barrier(peer, addr)
+    comp, gcs, qgc_id = (1, 196), (255, 190), (254, 190)
+    crossed = {
+        "companion HEARTBEAT at --gcs": _from(p.gcs, comp, "HEARTBEAT"),
+        "companion HEARTBEAT at --gcs-listen": _from(qgc, comp, "HEARTBEAT"),
+        "--gcs HEARTBEAT at the companion": _from(p.comp, gcs, "HEARTBEAT"),
+        "--gcs HEARTBEAT at --gcs-listen": _from(qgc, gcs, "HEARTBEAT"),
+        "--gcs-listen HEARTBEAT at the companion": _from(p.comp, qgc_id, "HEARTBEAT"),
+        "--gcs-listen HEARTBEAT at --gcs": _from(p.gcs, qgc_id, "HEARTBEAT"),
+        "QGC's command for the companion at the companion": _from(p.comp, qgc_id, "COMMAND_LONG"),
+        "the companion's answer at QGC": _from(qgc, comp, "COMMAND_ACK"),
+    }
+    if forward:
+        assert crossed == {
+            "companion HEARTBEAT at --gcs": [comp_hb], "companion HEARTBEAT at --gcs-listen": [comp_hb],
+            "--gcs HEARTBEAT at the companion": [raw_gcs_hb], "--gcs HEARTBEAT at --gcs-listen": [raw_gcs_hb],
+            "--gcs-listen HEARTBEAT at the companion": [raw_qgc_hb], "--gcs-listen HEARTBEAT at --gcs": [raw_qgc_hb],
+            "QGC's command for the companion at the companion": [to_comp], "the companion's answer at QGC": [ack]}
+    else:
+        assert crossed == {k: [] for k in crossed}
+    # never: an addressed message anywhere but to its addressee, the autopilot's own, the actuator input
+    assert _from(p.gcs, qgc_id, "COMMAND_LONG") == [] and _from(p.gcs, comp, "COMMAND_ACK") == []
+    assert _from(p.comp, gcs, "COMMAND_LONG") == [] and _from(qgc, gcs, "COMMAND_LONG") == []
+    assert _from(p.gcs, comp, "HIL_ACTUATOR_CONTROLS") == [] and _from(qgc, comp, "HIL_ACTUATOR_CONTROLS") == []
+    assert p.proc.poll() is None, p.log()
+
+
 def test_the_companions_statustext_reaches_the_ground_station(start_plant):
     """The plant forwards what the companion says (STATUSTEXT) to the ground unchanged: the same text, severity and
     sender (the companion's system and component id), as PX4 forwards between its MAVLink links."""

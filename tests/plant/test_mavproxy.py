@@ -86,7 +86,8 @@ def test_mavproxy_loads_lists_and_sets_fault(start_plant, tmp_path):
         mp.wait_for(r"Detected vehicle 1:1", 30.0)
         watcher.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3),
                      ("127.0.0.1", listen))
-        assert watcher.expect("HEARTBEAT", 5.0).type == M.MAV_TYPE_QUADROTOR
+        # the vehicle's own (MAVProxy's HEARTBEAT reaches this second ground station too, routed by the plant)
+        assert watcher.expect("HEARTBEAT", 5.0, cond=lambda m: m.get_srcComponent() == 1).type == M.MAV_TYPE_QUADROTOR
         mp.cmd(f"wp load {SQUARE}")
         mp.wait_for(r"Got MISSION_ACK: TYPE_MISSION: ACCEPTED")
         mp.cmd("wp list")
