@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 NOT_FORWARDED = frozenset({"HIL_ACTUATOR_CONTROLS"})
 MAX_ROUTES = 64  # components remembered; a hostile peer inventing ids cannot grow the table without bound
+MAX_HOPS = 4  # places remembered for one component
 
 Hop = tuple[Hashable, tuple[str, int] | None]  # (link, peer address; None = every peer of the link)
 
@@ -33,19 +34,24 @@ Hop = tuple[Hashable, tuple[str, int] | None]  # (link, peer address; None = eve
 class Router:
     sysid: int
     compid: int
-    # (system, component) -> {(link, address)}, in the order first heard
+    # (system, component) -> {(link, address)}, each in the order last heard
     routes: dict[tuple[int, int], dict[tuple[Hashable, tuple[str, int]], None]] = field(default_factory=dict)
 
     def learn(self, link: Hashable, addr: tuple[str, int], sysid: int, compid: int) -> None:
         """A message from (sysid, compid) came in on ``link`` from ``addr``."""
         if compid == 0 or sysid == 0 or (sysid, compid) == (self.sysid, self.compid):
             return  # 0 is no component (nobody can be addressed as it); our own id would be a loop
-        hops = self.routes.get((sysid, compid))
+        key = (sysid, compid)
+        hops = self.routes.pop(key, None)
         if hops is None:
+            hops = {}
             if len(self.routes) >= MAX_ROUTES:
                 del self.routes[next(iter(self.routes))]
-            hops = self.routes[(sysid, compid)] = {}
+        self.routes[key] = hops  # the most recently heard last: the table forgets the longest silent first
+        hops.pop((link, addr), None)
         hops[(link, addr)] = None
+        if len(hops) > MAX_HOPS:  # a ground station that reconnected from a new port leaves its old one behind
+            del hops[next(iter(hops))]
 
     def hops(self, link: Hashable, msg_type: str, src: tuple[int, int], target_system: int,
              target_component: int, links: list[Hashable]) -> list[Hop]:

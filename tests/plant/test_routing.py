@@ -3,7 +3,7 @@ broadcasts everywhere but back, addressed messages only where the addressee was 
 
 from __future__ import annotations
 
-from sitl_plant.routing import MAX_ROUTES, Router
+from sitl_plant.routing import MAX_HOPS, MAX_ROUTES, Router
 
 COMP, GCS, LISTEN = "companion", "gcs", "gcs-listen"
 LINKS = [COMP, GCS, LISTEN]
@@ -69,9 +69,16 @@ def test_the_actuator_input_and_our_own_id_are_never_forwarded_nor_learnt():
     assert r.hops(GCS, "HEARTBEAT", (1, 1), 0, 0, LINKS) == []
 
 
-def test_the_table_is_bounded():
+def test_the_table_is_bounded_and_forgets_the_longest_silent_first():
     r = Router(sysid=1, compid=1)
+    r.learn(COMP, A_COMP, 1, 191)
     for i in range(MAX_ROUTES + 10):
-        r.learn(GCS, A_GCS, 2 + i // 200, 1 + i % 200)
+        r.learn(GCS, A_GCS, 2, 1 + i)
+        r.learn(COMP, A_COMP, 1, 191)  # the companion keeps talking
     assert len(r.routes) == MAX_ROUTES
-    assert (2, 1) not in r.routes and (2 + (MAX_ROUTES + 9) // 200, 1 + (MAX_ROUTES + 9) % 200) in r.routes
+    assert (1, 191) in r.routes and (2, 1) not in r.routes and (2, MAX_ROUTES + 10) in r.routes
+    # one component in many places (a ground station reconnecting from new ports): the latest few are kept
+    for port in range(40000, 40000 + MAX_HOPS + 3):
+        r.learn(LISTEN, ("10.0.0.2", port), 254, 190)
+    got = r.hops(COMP, "COMMAND_ACK", (1, 191), 254, 190, LINKS)
+    assert got == [(LISTEN, ("10.0.0.2", p)) for p in range(40003, 40003 + MAX_HOPS)]
