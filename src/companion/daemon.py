@@ -64,6 +64,12 @@ PARAM_TIMEOUT_S = 0.5
 PARAM_RETRIES = 3
 DOWNLOAD_RETRY_S = 1.0
 RECORD_FLUSH_S = 0.25
+# A mission's first state came but no HEARTBEAT saying AUTO.MISSION after it (lost on the link): ask the vehicle for
+# one (MAV_CMD_REQUEST_MESSAGE) this long after that state, then at this interval, at most this many times, rather
+# than wait up to a second for the next one (PX4's rate, and the plant's default companion-loss timeout).
+HEARTBEAT_REQUEST_AFTER_S = 0.01
+HEARTBEAT_REQUEST_EVERY_S = 0.02
+HEARTBEAT_REQUESTS_MAX = 25
 FORCE_DISARM = 21196.0  # PX4/ArduPilot magic number for MAV_CMD_COMPONENT_ARM_DISARM param2
 STATUSTEXT_LEN = 50
 ESC_LAWS = ("aftc",)  # laws whose fault detection reads ESC_TELEMETRY_1_TO_4
@@ -156,6 +162,9 @@ class Companion:
         # last state and what went back
         self.last_state: MeasuredState | None = None
         self._last_state_wall = 0.0
+        self._start_seen_at: float | None = None  # wall time of a mission's first state while not flying
+        self._heartbeat_requests = 0
+        self._heartbeat_requested_at = -math.inf
         self._answered_at = -math.inf  # perf_counter of the last answer sent
         self._resumable = False  # flying when the heartbeats were lost: resume, do not restart, when they come back
         self.fault: dict[str, float] = {}
@@ -409,6 +418,7 @@ class Companion:
             return
         self.flying = flying
         if flying:
+            self._start_seen_at = None
             st = self.last_state
             if self._resumable:
                 # Back after lost heartbeats, the same vehicle armed in the same mission: the controller, its
@@ -433,6 +443,8 @@ class Companion:
             self._flush_record()
 
     def _on_state(self, state: MeasuredState, t_recv: float) -> None:
+        if not self.flying:
+            self._notice_mission_start(state)
         self.last_state = state
         self._last_state_wall = time.monotonic()
         answer = self.responder.answer(state, self.flying)
@@ -451,6 +463,26 @@ class Companion:
         self.responder.record_pending()
         if mode:
             self._check_fault_detection()
+
+    def _notice_mission_start(self, state: MeasuredState) -> None:
+        """States say a mission runs on the vehicle (time restarted at 0) but we are not flying: if no HEARTBEAT
+        saying AUTO.MISSION has come shortly after, it was lost; request one instead of waiting for the next."""
+        prev = self.last_state
+        now = time.monotonic()
+        if (state.t_us == 0 and (prev is None or prev.t_us != 0)) or (prev is not None and state.t_us < prev.t_us):
+            self._start_seen_at, self._heartbeat_requests = now, 0
+        if self._start_seen_at is None or self.link is None or not self.vehicle_seen or self.vehicle_lost:
+            return
+        if now - self._start_seen_at < HEARTBEAT_REQUEST_AFTER_S or self._heartbeat_requests >= \
+                HEARTBEAT_REQUESTS_MAX or now - self._heartbeat_requested_at < HEARTBEAT_REQUEST_EVERY_S:
+            return
+        self._heartbeat_requests += 1
+        self._heartbeat_requested_at = now
+        log.info("no HEARTBEAT since the mission's first state %.0f ms ago: requesting one (%d)",
+                 (now - self._start_seen_at) * 1e3, self._heartbeat_requests)
+        self.link.send(mavlink.MAVLink_command_long_message(
+            self.cfg.target_system, self.cfg.target_component, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+            mavlink.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0, 0, 0))
 
     def _check_fault_detection(self) -> None:
         """Law aftc: announce a change of its fault detection / reconfiguration (event + STATUSTEXT)."""

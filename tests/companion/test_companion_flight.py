@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import socket
 import threading
 import time
 
@@ -19,6 +20,7 @@ from companion_stack import (
     wait_log,
 )
 
+from companion.mav import px4_mode_is_mission
 from companion.record import OUT_INDEX, read_record
 from quadrotor.geodetic import Home
 from quadrotor.mission import items_from_points
@@ -343,3 +345,77 @@ def test_the_ground_sees_the_companion_through_the_vehicle_and_a_command_to_it_i
         assert f.companion.log().count("event command_refused") == 1
     finally:
         f.gcs.close()
+
+
+class _LoseTheMissionHeartbeat:
+    """A loopback link between plant and companion that loses exactly one datagram: the vehicle's first HEARTBEAT
+    saying armed in AUTO.MISSION (what a lossy radio does to the companion at mission start, made certain)."""
+
+    def __init__(self, companion_port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.port = self.sock.getsockname()[1]
+        self.companion = ("127.0.0.1", companion_port)
+        self.plant: tuple[str, int] | None = None
+        self.dropped: list[int] = []  # wall-clock stamps of what was lost, for the test's own report
+        self.stop = threading.Event()
+        self.mav = mavlink.MAVLink(None)
+        self.mav.robust_parsing = True
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _is_the_heartbeat(self, data: bytes) -> bool:
+        if self.dropped:
+            return False
+        msgs = self.mav.parse_buffer(data) or []
+        self.mav.buf, self.mav.buf_index = bytearray(), 0
+        return any(m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
+                   and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED and px4_mode_is_mission(m.custom_mode)
+                   for m in msgs)
+
+    def _run(self) -> None:
+        deadline = time.monotonic() + 300.0  # bounded whatever the test does
+        while not self.stop.is_set() and time.monotonic() < deadline:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except TimeoutError:
+                continue
+            if addr == self.companion:
+                if self.plant is not None:
+                    self.sock.sendto(data, self.plant)
+                continue
+            self.plant = addr
+            if self._is_the_heartbeat(data):
+                self.dropped.append(int(time.monotonic() * 1e6))
+                continue
+            self.sock.sendto(data, self.companion)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(5.0)
+        self.sock.close()
+
+
+def test_a_lost_mission_heartbeat_costs_milliseconds_not_a_failsafe(procs):
+    """Real time, the plant's default 1 s companion-loss timeout, and the HEARTBEAT announcing the mission lost on
+    the way to the companion. The companion sees the mission's states without it and asks the vehicle for a
+    HEARTBEAT (MAV_CMD_REQUEST_MESSAGE), so it flies from the first periods. It used to wait for the next heartbeat
+    (1 Hz), ~1 s of held command, right at the failsafe's edge."""
+    cp = free_udp_port()
+    link = _LoseTheMissionHeartbeat(cp)
+    items = items_from_points([(0, 0, 0, 0), (2, 0, 0, 1.0)], Home())
+    f = start_flight(procs, items, companion_port=cp,
+                     plant_args=("--realtime", "--loss-timeout", "1", "--companion", f"udpout:127.0.0.1:{link.port}"))
+    try:
+        f.start_mission()
+        f.fly_until(2.0, timeout=20.0)
+        f.finish()
+    finally:
+        f.gcs.close()
+        link.close()
+    assert len(link.dropped) == 1
+    t_c, _ = read_record(f.companion_record)
+    assert t_c[0] <= 50_000, t_c[:3]  # flying within 50 ms of mission time, not ~1 s
+    assert "requesting one" in f.companion.log()
+    assert not any(s.startswith(("crash", "failsafe")) for s in f.gcs.statustexts), f.gcs.statustexts

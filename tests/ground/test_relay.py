@@ -291,8 +291,7 @@ FLY_TIMEOUT_S = 240.0
 
 
 def _fly_through_relay(tracker, tmp_path: Path, name: str, relay_args: list[str], realtime: bool = False,
-                       resend_ms: str = "5", link_timeout: tuple[str, ...] = (),
-                       plant_extra: list[str] | None = None) -> dict:
+                       resend_ms: str = "5", link_timeout: tuple[str, ...] = ()) -> dict:
     """Relay, plant (companion link to the relay), companion (behind the relay), then ``quadftc fly --connect`` as
     the ground station with both records. Returns the summary, the plant record's bytes, the relay's counts."""
     d = tmp_path / name
@@ -314,7 +313,7 @@ def _fly_through_relay(tracker, tmp_path: Path, name: str, relay_args: list[str]
                                 f"127.0.0.1:{comp_port}", "--stats", str(stats), *relay_args])
     _wait_text(d / "relay.log", "listening on", relay, TIMEOUT_S)
     start("plant.log", ["sitl_plant", "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--companion",
-                        f"udpout:127.0.0.1:{relay_port}", "--record", str(rec_p), *clock, *(plant_extra or [])])
+                        f"udpout:127.0.0.1:{relay_port}", "--record", str(rec_p), *clock])
     # at 20 % loss three heartbeats in a row can be lost (the companion's default --link-timeout is 3 s): it calls the
     # vehicle lost and, when the heartbeat is back, resumes the mission where it was, so the flight is still the same
     companion = start("companion.log", ["companion", "--connect", f"udpin:127.0.0.1:{comp_port}", "--record",
@@ -385,12 +384,11 @@ def test_a_real_time_flight_through_a_5_percent_lossy_link_completes_close_to_th
     """Real time: a lost state or answer is a period the plant flies on the held command. The flight completes and,
     once the companion flies, tracks as the clean real-time flight does (bounds and figures in docs/relay.md).
 
-    The companion starts flying at the first HEARTBEAT saying AUTO.MISSION (1 Hz); when the relay drops it (seed 1
-    does), the companion takes over one heartbeat later, ~0.99 s into the mission, just inside the plant's default
-    1 s companion-loss timeout. Both flights here get --loss-timeout 2 so that race does not decide the test."""
-    rt = ["--loss-timeout", "2"]
-    clean = _fly_through_relay(tracker, tmp_path, "clean", LOSSY["0"], realtime=True, link_timeout=(), plant_extra=rt)
-    lossy = _fly_through_relay(tracker, tmp_path, "loss5", LOSSY["5"], realtime=True, link_timeout=(), plant_extra=rt)
+    The plant keeps its default 1 s companion-loss timeout. A lost HEARTBEAT announcing the mission costs the
+    companion milliseconds (it requests one when the mission's states come without it), not the second up to the
+    next heartbeat, which raced that timeout."""
+    clean = _fly_through_relay(tracker, tmp_path, "clean", LOSSY["0"], realtime=True, link_timeout=())
+    lossy = _fly_through_relay(tracker, tmp_path, "loss5", LOSSY["5"], realtime=True, link_timeout=())
     for f in (clean, lossy):
         s = f["summary"]
         assert s["completed"] is True and s["flown_s"] == float(MISSION_S) and s["clock"] == "real time", s.get("end")
@@ -408,10 +406,10 @@ def test_a_real_time_flight_through_a_5_percent_lossy_link_completes_close_to_th
                "rms_after_4s_m": (_rms(err_c[late]), _rms(err_l[late])),
                "max_path_difference_after_8s_m": float(np.nanmax(np.linalg.norm(pos_c - pos_l, axis=1)[t >= 8.0]))}
     print("real time through the relay:", figures)
-    assert first["clean"] < 0.1  # the clean link: the companion flies from the first periods
-    assert first["loss5"] < 1.1  # at worst one lost heartbeat (1 Hz) late
-    # a start up to one heartbeat late on the ramped square costs up to ~0.26 m (measured): bounded, not hidden
-    assert lossy["summary"]["rms_position_error_m"] <= 0.12 and lossy["summary"]["max_position_error_m"] <= 0.35
+    assert first["clean"] < 0.1 and first["loss5"] < 0.1  # the companion flies from the first periods
+    # so the lossy flight's errors are the clean one's, give or take the held periods (measured: within 0.5 mm RMS)
+    assert lossy["summary"]["rms_position_error_m"] <= clean["summary"]["rms_position_error_m"] + 0.015
+    assert lossy["summary"]["max_position_error_m"] <= clean["summary"]["max_position_error_m"] + 0.05
     # once flying, 5 % loss (~1 period in 20 on the held command) changes the tracking by millimetres (measured
     # +4.5 mm RMS after 4 s, paths 1 cm apart after 8 s)
     assert figures["rms_after_4s_m"][1] <= figures["rms_after_4s_m"][0] + 0.015
