@@ -6,6 +6,7 @@ import json
 import socket
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -88,26 +89,26 @@ def test_hil_state_source_flies_bit_identically_too(procs):
 
 
 class LossyProxy:
-    """Forwards UDP between the plant and the companion, dropping every ``nth`` datagram in each direction."""
+    """A loopback link between plant and companion that loses the datagrams ``lose(direction, n, data)`` picks
+    (direction 0: plant -> companion, 1: back; n counts each direction's datagrams from 1)."""
 
-    def __init__(self, companion_port: int, nth: int) -> None:
-        import socket
-
+    def __init__(self, companion_port: int, lose: Callable[[int, int, bytes], bool]) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.1)
         self.port = self.sock.getsockname()[1]
         self.companion = ("127.0.0.1", companion_port)
-        self.plant = None
-        self.nth = nth
+        self.plant: tuple[str, int] | None = None
+        self.lose = lose
         self.counts = [0, 0]
         self.dropped = [0, 0]
-        self.stop = False
+        self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
     def _run(self) -> None:
-        while not self.stop:
+        deadline = time.monotonic() + 300.0  # bounded whatever the test does
+        while not self.stop.is_set() and time.monotonic() < deadline:
             try:
                 data, addr = self.sock.recvfrom(65535)
             except TimeoutError:
@@ -118,7 +119,7 @@ class LossyProxy:
             if d == 0:
                 self.plant = addr
             self.counts[d] += 1
-            if self.counts[d] % self.nth == 0:
+            if self.lose(d, self.counts[d], data):
                 self.dropped[d] += 1
                 continue
             dest = self.companion if d == 0 else self.plant
@@ -126,7 +127,7 @@ class LossyProxy:
                 self.sock.sendto(data, dest)
 
     def close(self) -> None:
-        self.stop = True
+        self.stop.set()
         self.thread.join(2)
         self.sock.close()
 
@@ -135,7 +136,7 @@ def test_lost_datagrams_cost_time_not_numbers(procs):
     """Every 97th datagram lost each way: the plant resends the state, the companion answers it from its cache
     (no second controller update), and the trajectory stays bit-identical."""
     cport = free_udp_port()
-    proxy = LossyProxy(cport, 97)
+    proxy = LossyProxy(cport, lambda _d, n, _data: n % 97 == 0)
     items = items_from_points([(0, 0, 0, 0), (3, 0.5, 0, 1.0), (6, 0.5, 0, 1.0)], Home())
     try:
         f = start_flight(procs, items, plant_args=("--companion", f"udpout:127.0.0.1:{proxy.port}",
@@ -347,54 +348,26 @@ def test_the_ground_sees_the_companion_through_the_vehicle_and_a_command_to_it_i
         f.gcs.close()
 
 
-class _LoseTheMissionHeartbeat:
-    """A loopback link between plant and companion that loses exactly one datagram: the vehicle's first HEARTBEAT
-    saying armed in AUTO.MISSION (what a lossy radio does to the companion at mission start, made certain)."""
+def _the_first_mission_heartbeat() -> Callable[[int, int, bytes], bool]:
+    """For LossyProxy: lose exactly one datagram, the vehicle's first HEARTBEAT saying armed in AUTO.MISSION (what
+    a lossy radio does to the companion at mission start, made certain)."""
+    mav = mavlink.MAVLink(None)
+    mav.robust_parsing = True
+    lost: list[bytes] = []
 
-    def __init__(self, companion_port: int) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.05)
-        self.port = self.sock.getsockname()[1]
-        self.companion = ("127.0.0.1", companion_port)
-        self.plant: tuple[str, int] | None = None
-        self.dropped: list[int] = []  # wall-clock stamps of what was lost, for the test's own report
-        self.stop = threading.Event()
-        self.mav = mavlink.MAVLink(None)
-        self.mav.robust_parsing = True
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _is_the_heartbeat(self, data: bytes) -> bool:
-        if self.dropped:
+    def lose(direction: int, _n: int, data: bytes) -> bool:
+        if direction != 0 or lost:
             return False
-        msgs = self.mav.parse_buffer(data) or []
-        self.mav.buf, self.mav.buf_index = bytearray(), 0
-        return any(m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
-                   and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED and px4_mode_is_mission(m.custom_mode)
-                   for m in msgs)
+        msgs = mav.parse_buffer(data) or []
+        mav.buf, mav.buf_index = bytearray(), 0
+        if any(m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
+               and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED and px4_mode_is_mission(m.custom_mode)
+               for m in msgs):
+            lost.append(data)
+            return True
+        return False
 
-    def _run(self) -> None:
-        deadline = time.monotonic() + 300.0  # bounded whatever the test does
-        while not self.stop.is_set() and time.monotonic() < deadline:
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except TimeoutError:
-                continue
-            if addr == self.companion:
-                if self.plant is not None:
-                    self.sock.sendto(data, self.plant)
-                continue
-            self.plant = addr
-            if self._is_the_heartbeat(data):
-                self.dropped.append(int(time.monotonic() * 1e6))
-                continue
-            self.sock.sendto(data, self.companion)
-
-    def close(self) -> None:
-        self.stop.set()
-        self.thread.join(5.0)
-        self.sock.close()
+    return lose
 
 
 def test_a_lost_mission_heartbeat_costs_milliseconds_not_a_failsafe(procs):
@@ -403,7 +376,7 @@ def test_a_lost_mission_heartbeat_costs_milliseconds_not_a_failsafe(procs):
     HEARTBEAT (MAV_CMD_REQUEST_MESSAGE), so it flies from the first periods. It used to wait for the next heartbeat
     (1 Hz), ~1 s of held command, right at the failsafe's edge."""
     cp = free_udp_port()
-    link = _LoseTheMissionHeartbeat(cp)
+    link = LossyProxy(cp, _the_first_mission_heartbeat())
     items = items_from_points([(0, 0, 0, 0), (2, 0, 0, 1.0)], Home())
     f = start_flight(procs, items, companion_port=cp,
                      plant_args=("--realtime", "--loss-timeout", "1", "--companion", f"udpout:127.0.0.1:{link.port}"))
@@ -414,7 +387,7 @@ def test_a_lost_mission_heartbeat_costs_milliseconds_not_a_failsafe(procs):
     finally:
         f.gcs.close()
         link.close()
-    assert len(link.dropped) == 1
+    assert link.dropped == [1, 0]
     t_c, _ = read_record(f.companion_record)
     assert t_c[0] <= 50_000, t_c[:3]  # flying within 50 ms of mission time, not ~1 s
     assert "requesting one" in f.companion.log()
