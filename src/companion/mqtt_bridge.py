@@ -28,6 +28,9 @@ log = logging.getLogger(__name__)
 
 BACKOFF_MIN_S = 0.25
 BACKOFF_MAX_S = 5.0
+# Leaving the broker (the daemon stops): aiomqtt waits its operation timeout (5 s) for paho to report the
+# disconnect, and a CI run once saw it not come; the daemon would outlive its SIGTERM. Wait this long at most.
+DISCONNECT_WAIT_S = 0.5
 
 
 class MqttConfigError(ValueError):
@@ -126,6 +129,7 @@ class MqttBridge:
         backoff = BACKOFF_MIN_S
         will = aiomqtt.Will(self.topic_events, json.dumps({"event": "offline", "wall_time": None}), qos=1)
         while True:
+            cancelled = False
             try:
                 async with aiomqtt.Client(self.config.host, self.config.port, username=self.config.username,
                                           password=self.config.password, identifier=self.config.client_id,
@@ -135,10 +139,16 @@ class MqttBridge:
                     self.stats.connects += 1
                     backoff = BACKOFF_MIN_S
                     log.info("MQTT connected to %s:%d", self.config.host, self.config.port)
-                    await client.subscribe(self.topic_cmd, qos=1)
-                    async with asyncio.TaskGroup() as tg:
-                        tg.create_task(self._receive(client))
-                        tg.create_task(self._send(client))
+                    try:
+                        await client.subscribe(self.topic_cmd, qos=1)
+                        async with asyncio.TaskGroup() as tg:
+                            tg.create_task(self._receive(client))
+                            tg.create_task(self._send(client))
+                    except asyncio.CancelledError:
+                        cancelled = True
+                        raise
+                    finally:
+                        client.timeout = DISCONNECT_WAIT_S  # bounds the wait for the disconnect in __aexit__
             except* aiomqtt.MqttError as eg:
                 log.info("MQTT link down (%s); retrying in %.2f s", eg.exceptions[0], backoff)
             except* OSError as eg:
@@ -149,6 +159,11 @@ class MqttBridge:
                 else:
                     self.stats.connect_failures += 1
                 self._telemetry = None
+            if cancelled:
+                # cancelled (the daemon stops) and the disconnect then failed: the MqttError raised on the way out
+                # replaced the CancelledError, and reconnecting now would keep the daemon alive. (Not
+                # Task.cancelling(): Python 3.11's TaskGroup leaves it raised after a child's error.)
+                raise asyncio.CancelledError
             await asyncio.sleep(backoff)
             backoff = min(backoff * 2.0, BACKOFF_MAX_S)
 

@@ -3,17 +3,21 @@
 from __future__ import annotations
 
 import asyncio
+import time
+from typing import ClassVar
 
+import aiomqtt
 import numpy as np
 import pytest
 from companion_stack import square_items
 
+from companion import mqtt_bridge
 from companion.bumpless import bumpless_switch
 from companion.commands import ClearFault, CommandError, Disarm, InjectFault, SetController, parse_command
 from companion.controller import C_USAT, O_UCMD, Controller, ControllerConfig
 from companion.mav import mavlink
 from companion.mission_download import DownloadTimeouts, MissionDownloader, MissionDownloadError
-from companion.mqtt_bridge import MqttConfig, MqttConfigError
+from companion.mqtt_bridge import MqttBridge, MqttConfig, MqttConfigError
 from quadrotor.airframe import load_airframe
 from quadrotor.geodetic import Home
 from quadrotor.mission import schedule_from_items
@@ -166,3 +170,66 @@ def test_mqtt_urls():
     for bad, msg in {"http://x": "scheme", "mqtt://": "no host", "mqtt://h:99999": "port"}.items():
         with pytest.raises(MqttConfigError, match=msg):
             MqttConfig.from_url(bad)
+
+
+class _ClientWhoseDisconnectFails:
+    """Stands in for aiomqtt.Client: connects, subscribes, never delivers a message, and on leaving waits its
+    ``timeout`` for a disconnect that never comes, then raises MqttError("Operation timed out"), as aiomqtt does."""
+
+    made: ClassVar[list[_ClientWhoseDisconnectFails]] = []
+
+    def __init__(self, *_a, timeout: float = 5.0, **_kw) -> None:
+        self.timeout = timeout
+        self.waited: float | None = None
+        self.made.append(self)
+
+    async def __aenter__(self) -> _ClientWhoseDisconnectFails:
+        if len(self.made) > 1:  # ends the run loop, so a bridge that reconnects fails the test instead of hanging
+            raise RuntimeError("the bridge connected again after it was cancelled")
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        self.waited = self.timeout
+        await asyncio.sleep(self.timeout)
+        raise aiomqtt.MqttError("Operation timed out")
+
+    async def subscribe(self, *_a, **_kw) -> None:
+        return None
+
+    async def publish(self, *_a, **_kw) -> None:
+        return None
+
+    @property
+    def messages(self):
+        async def never():
+            await asyncio.Event().wait()
+            yield None
+        return never()
+
+
+def test_a_stopping_bridge_leaves_within_the_disconnect_bound_and_does_not_reconnect(monkeypatch):
+    """A CI run saw the companion outlive its SIGTERM by more than 5 s while leaving the broker. The bridge bounds
+    that wait (DISCONNECT_WAIT_S) and, once cancelled, does not reconnect when the disconnect fails."""
+    _ClientWhoseDisconnectFails.made.clear()
+    monkeypatch.setattr(mqtt_bridge.aiomqtt, "Client", _ClientWhoseDisconnectFails)
+
+    async def scenario() -> float:
+        bridge = MqttBridge(MqttConfig.from_url("mqtt://127.0.0.1:1"), 1, lambda _data: None)
+        task = asyncio.create_task(bridge.run())
+        for _ in range(200):
+            if bridge.connected:
+                break
+            await asyncio.sleep(0.005)
+        assert bridge.connected
+        t0 = time.monotonic()
+        task.cancel()
+        done, _ = await asyncio.wait({task}, timeout=10.0)
+        took = time.monotonic() - t0
+        assert done, "the bridge was still running 10 s after its cancel"
+        assert task.cancelled(), task.exception()
+        return took
+
+    took = asyncio.run(scenario())
+    assert len(_ClientWhoseDisconnectFails.made) == 1
+    assert _ClientWhoseDisconnectFails.made[0].waited == mqtt_bridge.DISCONNECT_WAIT_S
+    assert took < mqtt_bridge.DISCONNECT_WAIT_S + 1.0
