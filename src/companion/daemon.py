@@ -64,9 +64,10 @@ PARAM_TIMEOUT_S = 0.5
 PARAM_RETRIES = 3
 DOWNLOAD_RETRY_S = 1.0
 RECORD_FLUSH_S = 0.25
-# A mission's first state came but no HEARTBEAT saying AUTO.MISSION after it (lost on the link): ask the vehicle for
-# one (MAV_CMD_REQUEST_MESSAGE) this long after that state, then at this interval, at most this many times, rather
-# than wait up to a second for the next one (PX4's rate, and the plant's default companion-loss timeout).
+# The vehicle began stepping a mission but no HEARTBEAT has come since (the one saying AUTO.MISSION was lost on the
+# link): ask for one (MAV_CMD_REQUEST_MESSAGE) this long after the start was seen, then at this interval, at most this
+# many times, rather than wait up to a second for the next one (PX4's rate, and the plant's default
+# companion-loss timeout).
 HEARTBEAT_REQUEST_AFTER_S = 0.01
 HEARTBEAT_REQUEST_EVERY_S = 0.02
 HEARTBEAT_REQUESTS_MAX = 25
@@ -162,7 +163,8 @@ class Companion:
         # last state and what went back
         self.last_state: MeasuredState | None = None
         self._last_state_wall = 0.0
-        self._start_seen_at: float | None = None  # wall time of a mission's first state while not flying
+        # wall time (monotonic) at which the vehicle was seen stepping a mission while we were not flying
+        self._start_seen_at: float | None = None
         self._heartbeat_requests = 0
         self._heartbeat_requested_at = -math.inf
         self._answered_at = -math.inf  # perf_counter of the last answer sent
@@ -325,6 +327,8 @@ class Companion:
             self.responder.esc_pending = np.array(msg.rpm[:4], dtype=float)
         elif kind == "MISSION_ITEM_REACHED":
             self.event("mission_item_reached", seq=int(msg.seq))
+            if not self.flying:  # the vehicle runs a mission (lockstep: its time waits for our first armed answer)
+                self._mission_start_seen()
         elif kind == "MISSION_ACK":
             self._want_download("MISSION_ACK outside a download")
         elif kind == "STATUSTEXT":
@@ -465,21 +469,30 @@ class Companion:
             self._check_fault_detection()
 
     def _notice_mission_start(self, state: MeasuredState) -> None:
-        """States say a mission runs on the vehicle (time restarted at 0) but we are not flying: if no HEARTBEAT
-        saying AUTO.MISSION has come shortly after, it was lost; request one instead of waiting for the next."""
+        """Mission time advancing means the vehicle steps a mission (before the first one every state says 0, after
+        one its last time); not flying meanwhile, the heartbeat that said so may have been lost."""
         prev = self.last_state
-        now = time.monotonic()
-        if (state.t_us == 0 and (prev is None or prev.t_us != 0)) or (prev is not None and state.t_us < prev.t_us):
-            self._start_seen_at, self._heartbeat_requests = now, 0
-        if self._start_seen_at is None or self.link is None or not self.vehicle_seen or self.vehicle_lost:
+        if prev is not None and state.t_us > prev.t_us:
+            self._mission_start_seen()
+        self._request_heartbeat_if_missed()
+
+    def _mission_start_seen(self) -> None:
+        if self._start_seen_at is None and self.vehicle_seen and not self.vehicle_lost:
+            self._start_seen_at, self._heartbeat_requests = time.monotonic(), 0
+
+    def _request_heartbeat_if_missed(self) -> None:
+        """Ask the vehicle for a HEARTBEAT if it began a mission and none has come since (bounded, spaced)."""
+        seen = self._start_seen_at
+        if seen is None or self.link is None or self.last_heartbeat >= seen:
             return
-        if now - self._start_seen_at < HEARTBEAT_REQUEST_AFTER_S or self._heartbeat_requests >= \
-                HEARTBEAT_REQUESTS_MAX or now - self._heartbeat_requested_at < HEARTBEAT_REQUEST_EVERY_S:
+        now = time.monotonic()
+        if now - seen < HEARTBEAT_REQUEST_AFTER_S or self._heartbeat_requests >= HEARTBEAT_REQUESTS_MAX \
+                or now - self._heartbeat_requested_at < HEARTBEAT_REQUEST_EVERY_S:
             return
         self._heartbeat_requests += 1
         self._heartbeat_requested_at = now
-        log.info("no HEARTBEAT since the mission's first state %.0f ms ago: requesting one (%d)",
-                 (now - self._start_seen_at) * 1e3, self._heartbeat_requests)
+        log.info("no HEARTBEAT since the vehicle began the mission %.0f ms ago: requesting one (%d)",
+                 (now - seen) * 1e3, self._heartbeat_requests)
         self.link.send(mavlink.MAVLink_command_long_message(
             self.cfg.target_system, self.cfg.target_component, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
             mavlink.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0, 0, 0))

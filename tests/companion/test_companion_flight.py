@@ -72,6 +72,8 @@ def test_square_through_the_processes_equals_the_in_process_loop(procs):
     assert stats["loop"]["compute"]["median_us"] > 0
     # lockstep: the companion reads nearly every state by polling after its answer, not by waking from epoll
     assert stats["link"]["rx_polled"] >= 0.9 * n
+    # nothing was lost, so nothing was asked again: no HEARTBEAT request before or at the mission's start
+    assert "requesting one" not in f.companion.log()
     print(f"lockstep 42 s in {wall:.2f} s wall: real-time factor {42.0 / wall:.1f}")
 
 
@@ -370,16 +372,18 @@ def _the_first_mission_heartbeat() -> Callable[[int, int, bytes], bool]:
     return lose
 
 
-def test_a_lost_mission_heartbeat_costs_milliseconds_not_a_failsafe(procs):
-    """Real time, the plant's default 1 s companion-loss timeout, and the HEARTBEAT announcing the mission lost on
-    the way to the companion. The companion sees the mission's states without it and asks the vehicle for a
+@pytest.mark.parametrize("clock", ["--realtime", "--lockstep"])
+def test_a_lost_mission_heartbeat_costs_milliseconds_not_a_failsafe(procs, clock):
+    """The plant's default 1 s companion-loss timeout, and the HEARTBEAT announcing the mission lost on the way to
+    the companion. The companion sees the vehicle begin the mission without it (real time: mission time advancing;
+    lockstep, where time waits for its first armed answer: MISSION_ITEM_REACHED 0) and asks the vehicle for a
     HEARTBEAT (MAV_CMD_REQUEST_MESSAGE), so it flies from the first periods. It used to wait for the next heartbeat
-    (1 Hz), ~1 s of held command, right at the failsafe's edge."""
+    (1 Hz): ~1 s of held command in real time, right at the failsafe's edge."""
     cp = free_udp_port()
     link = LossyProxy(cp, _the_first_mission_heartbeat())
     items = items_from_points([(0, 0, 0, 0), (2, 0, 0, 1.0)], Home())
     f = start_flight(procs, items, companion_port=cp,
-                     plant_args=("--realtime", "--loss-timeout", "1", "--companion", f"udpout:127.0.0.1:{link.port}"))
+                     plant_args=(clock, "--loss-timeout", "1", "--companion", f"udpout:127.0.0.1:{link.port}"))
     try:
         f.start_mission()
         f.fly_until(2.0, timeout=20.0)
