@@ -1,10 +1,15 @@
 """What the vehicle says: messages to every link or to the ground's, STATUSTEXTs (MAVLink 2 chunks past 50
-characters) and rate-limited refusals."""
+characters) and rate-limited refusals.
+
+Who hears what: an event of the vehicle (a crash, a failsafe, a mode entered, a fault's onset, the mission's end)
+concerns everyone and goes to every link; a refusal answers one request and goes to its sender only, through
+its link's token bucket (docs/plant.md, "Who hears a STATUSTEXT")."""
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from mavframe.statustext import chunks as statustext_chunks
@@ -20,7 +25,8 @@ class Announcer:
     def __init__(self, links: list[Link], companion: Link) -> None:
         self.links = links
         self.companion = companion
-        self.refusals = TokenBucket()
+        self.refusals: dict[str, TokenBucket] = {}  # per link: a flood on one link leaves the others' refusals told
+        self.requester: tuple[Link, Address] | None = None  # the sender of the message being handled
         self._statustext_id = 0
         self.time_us: Callable[[Link], int] = lambda link: 0  # each link's clock (the autopilot sets it)
 
@@ -49,9 +55,21 @@ class Announcer:
             for lk in self.links:
                 lk.send(event_message(mav, event, self.time_us(lk) // 1000))
 
-    def refuse(self, text: str, link: Link, addr: Address) -> None:
-        """A refused request, told to its sender only and rate-limited (anyone can send requests)."""
-        if self.refusals.take():
-            self.statustext(mav.MAV_SEVERITY_WARNING, text, (link, addr))
+    @contextmanager
+    def answering(self, link: Link, addr: Address) -> Iterator[None]:
+        """While a received message is handled: the refusals it causes go back to ``addr`` on ``link``."""
+        self.requester = (link, addr)
+        try:
+            yield
+        finally:
+            self.requester = None
+
+    def refuse(self, text: str, link: Link | None = None, addr: Address | None = None) -> None:
+        """A refused request, told to its sender only (``link``/``addr``, else the message being handled) and
+        rate-limited per link (anyone can send requests)."""
+        to = (link, addr) if link is not None and addr is not None else self.requester
+        bucket = self.refusals.setdefault(to[0].name if to is not None else "", TokenBucket())
+        if bucket.take():
+            self.statustext(mav.MAV_SEVERITY_WARNING, text, to)
         else:
             log.debug("refusal not told (rate limit): %s", text)

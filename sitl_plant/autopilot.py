@@ -103,6 +103,7 @@ class Autopilot:
         self.announcer.time_us = self.time_us
         self.broadcast, self.statustext, self.refuse = (self.announcer.broadcast, self.announcer.statustext,
                                                         self.announcer.refuse)
+        self.answering = self.announcer.answering
         self.faults = FaultMonitor(self.params, self.vehicle, cfg.extra_faults, self.statustext)
         self.param_service = ParamService(self.params, (self.sysid, self.compid), self.links, self.refuse,
                                           self.faults, self.vehicle)
@@ -111,7 +112,7 @@ class Autopilot:
         self.builders = Builders(self)
         self.packer = StatePacker(self.companion, self.sysid, self.compid, self.home)
         self.missions = MissionServer(self.sysid, self.compid, self.home, lambda: self.running, self.statustext,
-                                      self.broadcast)
+                                      self.refuse, self.broadcast)
         self.commands = Commands(self)
         self.failsafe = Failsafe()
         self.record = Record(cfg.record, self._storage_failed) if cfg.record else None

@@ -46,7 +46,7 @@ from sitl_plant.wire_checks import MAX_INTERVAL_ID, message_id
 
 class CommandTarget(Protocol):
     """What the commands act on: the vehicle's state machine (arming, missions, flight modes, home), its
-    parameters and fault model, and what is told back (messages built for a link, STATUSTEXTs)."""
+    parameters and fault model, and what is told back (messages built for a link, refusals to the sender)."""
 
     sysid: int
     compid: int
@@ -64,7 +64,7 @@ class CommandTarget(Protocol):
     modes: FlightModes
     builders: Builders
 
-    def statustext(self, severity: int, text: str) -> None: ...
+    def refuse(self, text: str) -> None: ...  # a STATUSTEXT to the command's sender only, rate-limited
     def arm(self) -> int: ...
     def disarm(self, force: bool = False) -> int: ...
     def start_mission(self, first_item: int, retransmission: bool = False) -> int: ...
@@ -101,8 +101,7 @@ class Commands:
         if main != PX4_MAIN_AUTO:
             names = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED"}
             what = names.get(int(main), str(main)) if math.isfinite(main) else repr(main)
-            ap.statustext(mav.MAV_SEVERITY_WARNING,
-                          f"mode {what}: refused, this vehicle flies AUTO modes only (no sticks, no offboard)")
+            ap.refuse(f"mode {what}: refused, this vehicle flies AUTO modes only (no sticks, no offboard)")
             return mav.MAV_RESULT_DENIED
         return ap.modes.set_mode(int(sub) if math.isfinite(sub) else -1)
 
@@ -125,14 +124,14 @@ class Commands:
         elif cmd == mav.MAV_CMD_MISSION_START:
             retransmission = getattr(m, "confirmation", 0) > 0
             if not math.isfinite(p[0]) or p[0] < -1 or p[0] != int(p[0]):
-                ap.statustext(mav.MAV_SEVERITY_WARNING, f"mission start: first item {p[0]!r} must be a whole number "
+                ap.refuse(f"mission start: first item {p[0]!r} must be a whole number "
                               ">= 0 (or -1: the current one)")
                 result = mav.MAV_RESULT_DENIED
             else:
                 result = ap.start_mission(int(p[0]), retransmission)
         elif cmd == mav.MAV_CMD_DO_SET_MODE:
             if not (math.isfinite(p[0]) and int(p[0]) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
-                ap.statustext(mav.MAV_SEVERITY_WARNING, "mode: refused, set a PX4 custom mode (param1 with "
+                ap.refuse("mode: refused, set a PX4 custom mode (param1 with "
                               "MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 main mode, param3 sub mode)")
                 result = mav.MAV_RESULT_DENIED
             else:
@@ -201,7 +200,7 @@ class Commands:
             e, n = cur[0], cur[1]
         u = alt - ap.home.alt_m if math.isfinite(alt) else cur[2]
         if not all(math.isfinite(v) for v in (e, n, u)) or u < 0.0 or abs(e) > 1e4 or abs(n) > 1e4:
-            ap.statustext(mav.MAV_SEVERITY_WARNING, "reposition: refused, the point is not a place this vehicle can "
+            ap.refuse("reposition: refused, the point is not a place this vehicle can "
                           "fly to (within 10 km of home, above it)")
             return mav.MAV_RESULT_DENIED
         yaw = None
@@ -227,7 +226,7 @@ class Commands:
             e, n, _ = geodetic_to_enu(lat, lon, ap.home.alt_m, ap.home)
             u = alt - ap.home.alt_m
         if not all(math.isfinite(v) for v in (e, n, u)) or abs(e) > 1e4 or abs(n) > 1e4 or abs(u) > 1e4:
-            ap.statustext(mav.MAV_SEVERITY_WARNING, f"home: refused, {lat!r}, {lon!r}, {alt!r} is not within 10 km "
+            ap.refuse(f"home: refused, {lat!r}, {lon!r}, {alt!r} is not within 10 km "
                           "of the vehicle's origin (param1 = 1 sets the current position)")
             return mav.MAV_RESULT_DENIED
         return ap.set_home(np.array([e, n, u]))
@@ -239,16 +238,15 @@ class Commands:
         INTERMITTENT: cutting out in random slots; OK: cleared. Instance 0: all four motors (SIM_FAULT_MOT 5; not
         STUCK, whose one level cannot hold four speeds). Denied until SYS_FAILURE_EN is 1, as PX4."""
         ap = self.ap
-        warn = mav.MAV_SEVERITY_WARNING
         if ap.params["SYS_FAILURE_EN"] != 1:
-            ap.statustext(warn, "failure injection: refused, SYS_FAILURE_EN is 0")
+            ap.refuse("failure injection: refused, SYS_FAILURE_EN is 0")
             return mav.MAV_RESULT_DENIED
         unit, kind, inst = p[0], p[1], p[2]
         if unit != mav.FAILURE_UNIT_SYSTEM_MOTOR:
-            ap.statustext(warn, f"failure injection: unit {unit!r} is not simulated; allowed 101 (SYSTEM_MOTOR)")
+            ap.refuse(f"failure injection: unit {unit!r} is not simulated; allowed 101 (SYSTEM_MOTOR)")
             return mav.MAV_RESULT_UNSUPPORTED
         if inst not in (0.0, 1.0, 2.0, 3.0, 4.0):
-            ap.statustext(warn, f"failure injection: motor instance {inst!r} refused; allowed 1-4, or 0 for all")
+            ap.refuse(f"failure injection: motor instance {inst!r} refused; allowed 1-4, or 0 for all")
             return mav.MAV_RESULT_DENIED
         motor = ALL_MOTORS if inst == 0.0 else int(inst)
         if motor == ALL_MOTORS and kind != mav.FAILURE_TYPE_OK:
@@ -258,7 +256,7 @@ class Commands:
             elif ap.extra_faults:
                 why = "the --fault faults beside it leave no room for four more"
             if why is not None:
-                ap.statustext(warn, f"failure injection: all motors refused, {why}; inject them one by one")
+                ap.refuse(f"failure injection: all motors refused, {why}; inject them one by one")
                 return mav.MAV_RESULT_DENIED
         t_now = ap.vehicle.t_us * 1e-6
         v = ap.params.values
@@ -272,7 +270,7 @@ class Commands:
             if kind == mav.FAILURE_TYPE_SLOW:
                 gamma = v["SIM_FAULT_GAMMA"]
                 if not 0.0 < gamma <= 1.0:
-                    ap.statustext(warn, "failure injection: SLOW needs SIM_FAULT_GAMMA in (0, 1] (the cap's gamma)")
+                    ap.refuse("failure injection: SLOW needs SIM_FAULT_GAMMA in (0, 1] (the cap's gamma)")
                     return mav.MAV_RESULT_DENIED
             elif kind == mav.FAILURE_TYPE_STUCK:
                 code = FAULT_CODE_BY_KIND["stuck"]
@@ -285,7 +283,7 @@ class Commands:
             v["SIM_FAULT_T"] = t_now
             v["SIM_FAULT_MOT"] = float(motor)
         else:
-            ap.statustext(warn, f"failure injection: type {kind!r} is not simulated for motors; allowed 0 OK, 1 OFF, "
+            ap.refuse(f"failure injection: type {kind!r} is not simulated for motors; allowed 0 OK, 1 OFF, "
                           "2 STUCK, 5 SLOW, 7 INTERMITTENT")
             return mav.MAV_RESULT_UNSUPPORTED
         ap.param_service.fault_changed()

@@ -50,6 +50,7 @@ class FlightHost(Protocol):
     home_enu: np.ndarray
 
     def statustext(self, severity: int, text: str, to: Any = None, event: VehicleEvent | None = None) -> None: ...
+    def refuse(self, text: str) -> None: ...  # a STATUSTEXT to the request's sender only, rate-limited
     def broadcast(self, msg: Any) -> None: ...
     def announce_state(self) -> None: ...  # a HEARTBEAT on every link now
     def state_moved(self) -> None: ...  # the vehicle was moved outside a step (its encoded state is stale)
@@ -82,7 +83,7 @@ class FlightModes:
         return float(self.host.vehicle.x[4])
 
     def _refuse(self, name: str, why: str) -> int:
-        self.host.statustext(mav.MAV_SEVERITY_WARNING, f"mode {name}: refused, {why}")
+        self.host.refuse(f"mode {name}: refused, {why}")
         return mav.MAV_RESULT_DENIED
 
     def set_mode(self, mode: int, item: int = -1, altitude: float | None = None) -> int:

@@ -71,6 +71,7 @@ class LifecycleHost(Protocol):
     last_valid: float  # time.monotonic() of the last valid answer (or the last state sent, lockstep)
 
     def statustext(self, severity: int, text: str, to: Any = None, event: VehicleEvent | None = None) -> None: ...
+    def refuse(self, text: str) -> None: ...  # a STATUSTEXT to the request's sender only, rate-limited
     def broadcast(self, msg: Any) -> None: ...
     def to_ground(self, msg: Any, msgid: int) -> None: ...  # to the ground links now (their stream is reset)
     def send_state(self, now: float) -> None: ...
@@ -108,10 +109,10 @@ class Lifecycle:
     def arm(self) -> int:
         h = self.host
         if h.vehicle.crashed:
-            h.statustext(mav.MAV_SEVERITY_WARNING, "arm: refused, the vehicle has crashed (restart the plant)")
+            h.refuse("arm: refused, the vehicle has crashed (restart the plant)")
             return mav.MAV_RESULT_DENIED
         if self.state is ArmingState.FALLING:  # disarmed or terminated in the air, still falling
-            h.statustext(mav.MAV_SEVERITY_WARNING, "arm: refused in the air")
+            h.refuse("arm: refused in the air")
             return mav.MAV_RESULT_DENIED
         if not self.armed:
             self._set(armed=True)
@@ -127,7 +128,7 @@ class Lifecycle:
         if not self.armed:
             return mav.MAV_RESULT_ACCEPTED
         if self._in_air() and self.running and not force:
-            h.statustext(mav.MAV_SEVERITY_WARNING, "disarm: refused in the air (force with param2 = 21196)")
+            h.refuse("disarm: refused in the air (force with param2 = 21196)")
             return mav.MAV_RESULT_DENIED
         if self._in_air() and self.running:
             # motors off: the vehicle falls under the model's physics until it hits the ground
@@ -167,8 +168,7 @@ class Lifecycle:
             return mav.MAV_RESULT_ACCEPTED  # the ground did not hear our ACK: do not restart the clock
         if self.running and self.armed:
             if first_item >= len(h.missions.items):
-                h.statustext(mav.MAV_SEVERITY_WARNING, f"mission start: item {first_item} is not in the mission "
-                             f"(0-{len(h.missions.items) - 1})")
+                h.refuse(f"mission start: item {first_item} is not in the mission (0-{len(h.missions.items) - 1})")
                 return mav.MAV_RESULT_DENIED
             if first_item == -1 and h.modes.mode == NavState.MISSION:
                 return mav.MAV_RESULT_ACCEPTED  # already flying it
@@ -177,15 +177,15 @@ class Lifecycle:
                 return mav.MAV_RESULT_ACCEPTED  # already flying it from item 0 (started by arming in Mission mode)
             return h.modes.set_mode(NavState.MISSION, item=first_item)
         if not self.armed:
-            h.statustext(mav.MAV_SEVERITY_WARNING, "mission start: refused, arm first")
+            h.refuse("mission start: refused, arm first")
             return mav.MAV_RESULT_DENIED
         if not h.missions.items:
-            h.statustext(mav.MAV_SEVERITY_WARNING, "mission start: refused, no mission loaded")
+            h.refuse("mission start: refused, no mission loaded")
             return mav.MAV_RESULT_DENIED
         if h.vehicle.crashed or h.failsafe.active:
             return mav.MAV_RESULT_DENIED
         if first_item not in (0, -1):
-            h.statustext(mav.MAV_SEVERITY_WARNING, "mission start: the timed mission always starts at item 0")
+            h.refuse("mission start: the timed mission always starts at item 0")
             return mav.MAV_RESULT_DENIED
         return self.start_flight(NavState.MISSION)
 

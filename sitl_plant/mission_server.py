@@ -84,11 +84,13 @@ class _Upload:
 
 class MissionServer:
     def __init__(self, sysid: int, compid: int, home: Home, is_running: Callable[[], bool],
-                 statustext: Callable[..., None], broadcast: Callable[[Any], None]) -> None:
+                 statustext: Callable[..., None], refuse: Callable[[str], None],
+                 broadcast: Callable[[Any], None]) -> None:
         self.sysid, self.compid = sysid, compid
         self.home = home
         self._is_running = is_running
-        self._statustext = statustext
+        self._statustext = statustext  # to every link: what the vehicle's mission became
+        self._refuse = refuse  # to the requester only, rate-limited
         self._broadcast = broadcast
         self.items: tuple[MissionItem, ...] = ()
         self.schedule: Schedule | None = None
@@ -214,7 +216,7 @@ class MissionServer:
         elif t == "MISSION_CLEAR_ALL":
             self._on_clear(reply, target, mission_type)
         elif t == "MISSION_SET_CURRENT" and not self.set_current(m.seq):
-            self._statustext(mav.MAV_SEVERITY_WARNING, f"mission: cannot set current item {m.seq}")
+            self._refuse(f"mission: cannot set current item {m.seq}")
             reply(self.mission_current())
         # MISSION_ACK from the ground ends a download; the vehicle side keeps no download state.
 
@@ -224,7 +226,7 @@ class MissionServer:
             self._ack(reply, target, mav.MAV_MISSION_UNSUPPORTED, mission_type)
             return
         if self._is_running():
-            self._statustext(mav.MAV_SEVERITY_WARNING, "mission: upload refused while the mission runs")
+            self._refuse("mission: upload refused while the mission runs")
             self._ack(reply, target, mav.MAV_MISSION_DENIED, mission_type)
             return
         up = self._upload

@@ -15,6 +15,7 @@ import logging
 import select
 import signal
 import time
+from contextlib import AbstractContextManager
 from typing import Any, Protocol
 
 from mavframe import is_signed
@@ -57,6 +58,7 @@ class LoopHost(Protocol):
     def tick(self, now: float) -> None: ...  # step, send and stream what is due
     def wait_s(self, now: float) -> float: ...  # how long select may sleep
     def close(self) -> None: ...
+    def answering(self, link: Link, addr: Address) -> AbstractContextManager[None]: ...  # whom refusals go to
 
 
 class SelectLoop:
@@ -142,7 +144,8 @@ class SelectLoop:
                 try:
                     if self.router is not None:
                         self._route(link, addr, m)
-                    self._dispatch(link, addr, m)
+                    with self.host.answering(link, addr):
+                        self._dispatch(link, addr, m)
                 except Exception:  # one bad message must not take the vehicle down
                     log.exception("%s: error handling %s from %s", link.name, m.get_type(), addr)
 

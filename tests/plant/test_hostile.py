@@ -4,6 +4,7 @@ nothing raises inside the plant."""
 from __future__ import annotations
 
 import math
+import time
 
 import pytest
 from plant_harness import mavlink
@@ -91,3 +92,56 @@ def test_a_crash_to_a_non_finite_state_leaves_the_plant_answering(start_plant, t
     assert "Traceback" not in p.log()
     last = rec.read_text().splitlines()[-1].split(",")
     assert last[1:13] == ["nan"] * 12  # the closing row: the state it crashed to
+
+
+def test_a_refused_command_is_told_to_its_sender_only_and_an_event_to_every_link(start_plant):
+    """Finding 7, the amplifier: a refused COMMAND_LONG (mission start, mode change) is answered on the link that
+    sent it, ACK and STATUSTEXT, and nothing of it reaches the other link; what the vehicle does (home moved) is
+    told on every link."""
+    p = start_plant()
+    g, c = p.gcs, p.comp
+    custom = float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    assert g.command(M.MAV_CMD_MISSION_START, 0, 0).result == M.MAV_RESULT_DENIED  # disarmed
+    assert g.command(M.MAV_CMD_DO_SET_MODE, custom, 4, 5).result == M.MAV_RESULT_DENIED  # RTL, disarmed
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 0.0, 4, 3).result == M.MAV_RESULT_DENIED  # not a custom mode
+    g.expect_text("mission start: refused, arm first")
+    g.expect_text("mode RTL: refused, arm first")
+    c.expect_text("mode: refused, set a PX4 custom mode")
+    assert g.command(M.MAV_CMD_DO_SET_HOME, 1.0).result == M.MAV_RESULT_ACCEPTED
+    for peer in (g, c):
+        peer.expect_text("home: set to")
+    # a round trip on each link after the commands: whatever they caused has arrived
+    for peer in (g, c):
+        assert peer.command(M.MAV_CMD_REQUEST_MESSAGE, float(M.MAVLINK_MSG_ID_HEARTBEAT)).result \
+            == M.MAV_RESULT_ACCEPTED
+    assert not [t for _, t in c.texts() if t.startswith(("mission start", "mode RTL"))], c.texts()
+    assert not [t for _, t in g.texts() if t.startswith("mode: refused")], g.texts()
+    assert not c.find("COMMAND_ACK", lambda m: m.command in (M.MAV_CMD_MISSION_START, M.MAV_CMD_DO_SET_HOME))
+    assert len(g.find("COMMAND_ACK", lambda m: m.command == M.MAV_CMD_DO_SET_MODE)) == 1
+    assert p.stop() == 0
+
+
+def test_a_flood_of_refused_commands_is_told_at_the_refusal_rate(start_plant):
+    """Each refused command gets its COMMAND_ACK (the protocol's answer), but the STATUSTEXTs saying why are
+    bounded by the link's token bucket: burst + rate x elapsed, not one per command."""
+    from sitl_plant.rate_limit import TokenBucket
+
+    bucket = TokenBucket()
+    p = start_plant()
+    g, c = p.gcs, p.comp
+    n = 40
+    t0 = time.monotonic()
+    for _ in range(n):
+        g.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0))
+    for _ in range(n):
+        ack = g.expect("COMMAND_ACK", cond=lambda m: m.command == M.MAV_CMD_MISSION_START)
+        assert ack.result == M.MAV_RESULT_DENIED
+    for peer in (g, c):
+        assert peer.command(M.MAV_CMD_REQUEST_MESSAGE, float(M.MAVLINK_MSG_ID_HEARTBEAT)).result \
+            == M.MAV_RESULT_ACCEPTED
+    elapsed = time.monotonic() - t0
+    told = [t for _, t in g.texts() if t.startswith("mission start")]
+    assert 1 <= len(told) <= bucket.burst + bucket.rate_hz * elapsed, (len(told), elapsed)
+    assert not [t for _, t in c.texts() if t.startswith("mission start")]
+    assert not c.find("COMMAND_ACK", lambda m: m.command == M.MAV_CMD_MISSION_START)
+    assert p.stop() == 0
