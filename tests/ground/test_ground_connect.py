@@ -5,8 +5,16 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
-from ground_stack import compare_with_simulate, free_udp_port, plant_by_hand, starter, wait_log
+from ground_stack import compare_with_simulate, free_udp_port, plant_by_hand, scenario_of, starter, wait_log
+
+from companion.record import read_record
+from process_stop import stop_process
+from quadftc.lab.flight_data import FlightData
+from quadftc.lab.simulate import judge, simulate
+from quadftc.lab.verdict import verdict_fields
+from small_disk import small_disk
 
 pytestmark = pytest.mark.processes
 
@@ -56,3 +64,38 @@ def test_fly_connect_without_records_reports_the_telemetry_verdict(tracker, tmp_
     s = json.loads((out / "summary.json").read_text())
     assert s["path"] == "connect (telemetry only)" and s["completed"] is True and s["flown_s"] == 5.0
     assert "COMPLETED" in r.stdout and "telemetry" in r.stdout
+
+
+def test_a_record_that_fails_in_flight_is_said_in_summary_json_beside_the_verdict(tracker, tmp_path):
+    """Issue 17, finding 3, as the ground reports it: the companion records to a 64 KiB disk (a real tmpfs) that
+    fills a second into the mission. The flight flies on, the companion tells the ground (its STORAGE_FAILED event
+    through the vehicle), and ``quadftc fly`` writes ``records_complete: false`` with the failure, and the verdict,
+    judged from the plant's whole truth record, is still simulate's."""
+    h = plant_by_hand(tracker, tmp_path)
+    argv = ["--duration", "6"]
+    with small_disk(tmp_path / "disk", 64) as disk:
+        rec_c = disk / "companion.csv"
+        companion = h.start("companion", ["companion", "--connect", f"udpin:127.0.0.1:{h.comp}", "--record",
+                                          str(rec_c)])
+        wait_log(tmp_path / "companion.log", "event connected", companion, 30)
+        out = tmp_path / "fly"
+        r = tracker.quadftc(["fly", *argv, "--connect", f"udpin:127.0.0.1:{h.gcs}", "--plant-record",
+                             str(h.rec_p), "--companion-record", str(rec_c), "--out", str(out), "--no-plots"])
+        assert stop_process(companion) == 0  # before the disk goes: it holds the record open
+        rows, _ = read_record(rec_c)  # whole rows only
+    assert r.code == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["records_complete"] is False
+    assert [x for x in s["storage_failures"] if x.startswith("storage: companion record: ENOSPC")], s
+    assert any("companion record has no row" in n for n in s["record_notes"]), s.get("record_notes")
+    # the flight itself is untouched: the plant's truth record is simulate's, bit for bit, to the end
+    sc = scenario_of(argv)
+    ref = simulate(sc)
+    np.testing.assert_array_equal(FlightData.load_csv(out / "flight.csv").x, ref.data.x)
+    # and the verdict is there: the crash checks over the whole flight, the errors over the periods the companion
+    # recorded (judged as simulate's flight would be with the rest of its controller rows lost)
+    assert 0 < len(rows) < sc.n_steps
+    ref.data.u_cmd[len(rows):] = np.nan
+    assert s["completed"] is True and s["flown_s"] == 6.0
+    expected = verdict_fields(judge(sc, ref.data), sc.duration_s)
+    assert {k: s[k] for k in expected} == json.loads(json.dumps(expected))
