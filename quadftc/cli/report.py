@@ -29,8 +29,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="seeded flights per cell of the robustness section (turbulence, mass mismatch, state noise; "
                         "docs/world.md); 0 leaves the section out")
     p.add_argument("--laws", default=None, metavar="A,B,...",
-                   help="laws of the section beyond the paper (default: cismc, pid, aftc and every other registered "
-                        "law, quadftc laws)")
+                   help="laws of the section beyond the paper and of the robustness section, names or "
+                        "path/to/file.py:OBJECT (default: cismc, pid, aftc and every other registered law, "
+                        "quadftc laws)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -114,9 +114,9 @@ def run_report(out: Path, readings: list[Reading], base: Scenario, resolution: f
     if robustness_seeds > 0:
         from quadftc.lab.robustness import plot_robustness, robustness, robustness_markdown
 
-        print(f"[robustness] turbulence, mass mismatch, state noise x {'/'.join(AFTC_LAWS)}, {robustness_seeds} "
-              f"seeds ({time.perf_counter() - t0:.0f} s)", file=log, flush=True)
-        res = robustness(base, AFTC_LAWS, robustness_seeds)
+        print(f"[robustness] turbulence, mass mismatch, state noise x {names}, {robustness_seeds} seeds "
+              f"({time.perf_counter() - t0:.0f} s)", file=log, flush=True)
+        res = robustness(base, laws, robustness_seeds)
         extra = robustness_markdown(res, base, robustness_seeds, plot_robustness(res, fig_dir))
     path = out / "report.md"
     text = _markdown(rows, base, resolution, time.perf_counter() - t0, aftc_rows, laws)

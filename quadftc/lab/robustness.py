@@ -1,7 +1,8 @@
 """The report's robustness section: each law's RMS error and survival against turbulence level, model mismatch
 (the plant's mass against the controller's) and state-estimate errors, with and without the paper's gamma = 0.15
-fault. Every cell is a few seeded flights of the batch kernel (quadftc.lab.batch.run_scenarios); the seeds make
-the turbulence and noise draws, so the same report is the same numbers."""
+fault. The laws are the report's (its --laws: quadftc's, registered plug-ins, path/to/file.py:OBJECT). Every cell
+is a few seeded flights of the batch kernel (quadftc.lab.batch.run_scenarios); the seeds make the turbulence and
+noise draws, so the same report is the same numbers."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.registry import label
 from quadftc.lab.batch import run_scenarios
 from quadftc.lab.scenario import Scenario
 from quadftc.lab.verdict import verdict_fields
@@ -43,10 +45,11 @@ AXES = (Axis("turbulence (Dryden, MIL-F-8785C)", "turbulence", TURBULENCE_LEVELS
 
 
 def robustness(base: Scenario, laws: list[str], seeds: int = 3) -> dict[str, Any]:
-    """{axis flag: {"values", law: {"nofault"|"fault": [{"survival", "rms_m", "n"} per value]}}}."""
+    """{axis flag: {"values": [value as said], "laws": {law: {"nofault"|"fault": [{"survival", "rms_m", "n"}
+    per value]}}}}, the laws as given (a name or a file spec)."""
     out: dict[str, Any] = {}
     for axis in AXES:
-        res: dict[str, Any] = {"values": [str(v) for v in axis.values]}
+        res: dict[str, Any] = {"values": [str(v) for v in axis.values], "laws": {}}
         for law in laws:
             scs: list[Scenario] = []
             keys: list[tuple[str, int]] = []
@@ -64,7 +67,7 @@ def robustness(base: Scenario, laws: list[str], seeds: int = 3) -> dict[str, Any
                     done = [r["rms_position_error_m"] for r in got if r["completed"]]
                     cells[case].append({"survival": len(done) / len(got), "n": len(got),
                                         "rms_m": float(np.mean(done)) if done else None})
-            res[law] = cells
+            res["laws"][law] = cells
         out[axis.flag] = res
     return out
 
@@ -79,14 +82,13 @@ def plot_robustness(res: dict[str, Any], fig_dir: Path) -> list[str]:
         r = res[axis.flag]
         xs = np.arange(len(r["values"]))
         fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-        for law, cells in r.items():
-            if law == "values":
-                continue
+        for law, cells in r["laws"].items():
             c = COLORS.get(law)
-            for case, style, label in (("nofault", "o-", "no fault"), ("fault", "s--", f"gamma {ROBUSTNESS_GAMMA}")):
+            name = label(law).upper()
+            for case, style, said in (("nofault", "o-", "no fault"), ("fault", "s--", f"gamma {ROBUSTNESS_GAMMA}")):
                 rms = [np.nan if x["rms_m"] is None else x["rms_m"] for x in cells[case]]
-                a1.plot(xs, rms, style, color=c, label=f"{law.upper()}, {label}")
-                a2.plot(xs, [x["survival"] for x in cells[case]], style, color=c, label=f"{law.upper()}, {label}")
+                a1.plot(xs, rms, style, color=c, label=f"{name}, {said}")
+                a2.plot(xs, [x["survival"] for x in cells[case]], style, color=c, label=f"{name}, {said}")
         a1.set_ylabel("mean RMS position error [m]\n(completed flights)")
         a2.set_ylabel("fraction completed")
         a2.set_ylim(-0.05, 1.05)
@@ -117,15 +119,16 @@ def robustness_markdown(res: dict[str, Any], base: Scenario, seeds: int, figures
     ]
     for axis, fig in zip(AXES, figures, strict=True):
         r = res[axis.flag]
-        laws = [k for k in r if k != "values"]
-        head = " | ".join(f"{law.upper()} no fault | {law.upper()} gamma {ROBUSTNESS_GAMMA}" for law in laws)
+        laws = list(r["laws"])
+        head = " | ".join(f"{label(law).upper()} no fault | {label(law).upper()} gamma {ROBUSTNESS_GAMMA}"
+                          for law in laws)
         lines += [f"### {axis.name}", "", f"| {axis.flag} | {head} |",
                   "|---|" + "---|" * (2 * len(laws))]
         for vi, v in enumerate(r["values"]):
             cells = []
             for law in laws:
                 for case in ("nofault", "fault"):
-                    c = r[law][case][vi]
+                    c = r["laws"][law][case][vi]
                     rms = "—" if c["rms_m"] is None else f"{c['rms_m']:.3f} m"
                     cells.append(f"{c['survival'] * 100:.0f} % survived, {rms}")
             lines.append(f"| {v} | " + " | ".join(cells) + " |")
