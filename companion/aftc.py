@@ -17,7 +17,7 @@ import numpy as np
 
 from quadrotor.airframe import Airframe
 from quadrotor.config_file import read_mapping
-from quadrotor.jit import kernel
+from quadrotor.jit import borrowing_kernel
 from quadrotor.resources import configs_dir
 
 FDI_SOURCES = ("esc", "residual")
@@ -146,7 +146,7 @@ def aftc_vector(cfg: AftcConfig, af: Airframe, control_period_us: int) -> np.nda
     return v
 
 
-@kernel
+@borrowing_kernel
 def motor_caps(ast: np.ndarray, aft: np.ndarray, caps: np.ndarray) -> None:
     """The limits the allocation respects: [w^2]max, the faulty motor's estimated cap less the margin.
 
@@ -161,7 +161,7 @@ def motor_caps(ast: np.ndarray, aft: np.ndarray, caps: np.ndarray) -> None:
         caps[m - 1] = c if c > 0.0 else 0.0
 
 
-@kernel
+@borrowing_kernel
 def relaxed_reference_derivatives(ux: float, uy: float, psi: float, dpsi: float,
                                   ddpsi: float) -> tuple[float, float, float, float]:
     """(dphi_d, ddphi_d, dtheta_d, ddtheta_d) of Eq. (4)'s references for a spinning vehicle, small-angle,
@@ -193,7 +193,7 @@ def aftc_report(ast: np.ndarray, w2_max: float, source: str) -> dict[str, object
     }
 
 
-@kernel
+@borrowing_kernel
 def balanced_thrust_max(caps: np.ndarray, aft: np.ndarray) -> float:
     """The largest thrust with roll and pitch balanced (w1 = w3, w2 = w4) less a reserve, so that the altitude
     loop can never use up the motors' roll/pitch authority (near a dead motor that would flip the vehicle)."""

@@ -18,19 +18,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from quadrotor.jit import kernel
+from quadrotor.jit import borrowing_kernel
 
 ALLOC_THRUST, ALLOC_ROLL_PITCH, ALLOC_YAW = 1, 2, 4  # flags: which priority level could not be met
 _BISECT = 40
 
 
-@kernel
+@borrowing_kernel
 def _upper(d: float, ca: float, cb: float) -> float:
     """Largest pair sum w_a + w_b with w_b - w_a = d, w_a in [0, ca], w_b in [0, cb]."""
     return min(2.0 * ca + d, 2.0 * cb - d)
 
 
-@kernel
+@borrowing_kernel
 def _feasible(d13: float, d24: float, s: float, c: np.ndarray) -> bool:
     if d13 < -c[0] or d13 > c[2] or d24 < -c[1] or d24 > c[3]:
         return False
@@ -39,7 +39,7 @@ def _feasible(d13: float, d24: float, s: float, c: np.ndarray) -> bool:
     return lo <= s * (1.0 + 1e-12) + 1e-12 and hi >= s * (1.0 - 1e-12) - 1e-12
 
 
-@kernel
+@borrowing_kernel
 def allocate(u: np.ndarray, caps: np.ndarray, b: float, lb: float, d: float, out: np.ndarray) -> int:
     """Motor w^2 for the desired u = [F, tau_phi, tau_theta, tau_psi] within [0, caps]; returns the flags.
 
@@ -115,7 +115,7 @@ def allocate(u: np.ndarray, caps: np.ndarray, b: float, lb: float, d: float, out
     return flags
 
 
-@kernel
+@borrowing_kernel
 def _extent(sign: float, axis: int, s: float, c: np.ndarray) -> float:
     """Largest |D| on one axis (13 = pitch pair, 24 = roll pair) in direction ``sign`` with the other axis at 0."""
     hi = c[2] + c[0] if axis == 0 else c[3] + c[1]
@@ -136,7 +136,7 @@ def _extent(sign: float, axis: int, s: float, c: np.ndarray) -> float:
     return lo
 
 
-@kernel
+@borrowing_kernel
 def symmetric_authority(caps: np.ndarray, s: float) -> tuple[float, float]:
     """(pitch, roll) pair differences |D13|, |D24| reachable in both directions at thrust sum ``s`` = F / b with
     the other axis at zero: the torque each axis can command without a bias (l b times these)."""

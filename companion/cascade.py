@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import math
 
-from quadrotor.jit import kernel
+from quadrotor.jit import borrowing_kernel
 
 YAW_FOR_INVERSION = ("desired", "measured")
 
 
-@kernel
+@borrowing_kernel
 def attitude_reference(ux: float, uy: float, psi: float) -> tuple[float, float, int]:
     """Return (phi_d, theta_d, number of arcsin arguments that had to be clipped)."""
     clips = 0

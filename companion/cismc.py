@@ -12,15 +12,15 @@ sigma is advanced by forward Euler over the control period.
 
 from __future__ import annotations
 
-from quadrotor.jit import kernel
+from quadrotor.jit import borrowing_kernel
 
 
-@kernel
+@borrowing_kernel
 def sat(v: float) -> float:
     return -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
 
 
-@kernel
+@borrowing_kernel
 def cismc_channel(e1: float, e2: float, known: float, g0: float, sigma: float, k0: float, k1: float, K: float,
                   mu: float, dt: float) -> tuple[float, float]:
     """Return (u, sigma_next). ``known`` = f0 - y_d'' (the known part of y'' minus the reference's)."""

@@ -57,7 +57,7 @@ from companion.aftc import (
     S_RES_VALID,
 )
 from quadrotor.esc import w2_from_rpm
-from quadrotor.jit import kernel
+from quadrotor.jit import borrowing_kernel
 from quadrotor.model import (
     P_DRAG_ABS,
     P_G,
@@ -74,7 +74,7 @@ from quadrotor.model import (
 )
 
 
-@kernel
+@borrowing_kernel
 def fdi_esc(ast: np.ndarray, esc: np.ndarray, w2_prev: np.ndarray, aft: np.ndarray, t: float) -> None:
     """One ESC sample ``esc`` = [rpm1..4, fresh] against the command ``w2_prev`` it answers."""
     if esc[4] == 0.0:  # (the ESCs tell the truth on the ground too: no arming needed)
@@ -103,7 +103,7 @@ def fdi_esc(ast: np.ndarray, esc: np.ndarray, w2_prev: np.ndarray, aft: np.ndarr
         ast[S_ESC_CAP] = applied
 
 
-@kernel
+@borrowing_kernel
 def _drift(xm: np.ndarray, omega_r: float, p: np.ndarray, out: np.ndarray) -> None:
     """The known part of Eq. (3)'s angular and vertical accelerations (no input), and cos(phi) cos(theta)."""
     dphi, dtheta, dpsi = xm[1], xm[3], xm[5]
@@ -115,7 +115,7 @@ def _drift(xm: np.ndarray, omega_r: float, p: np.ndarray, out: np.ndarray) -> No
     out[4] = math.cos(xm[0]) * math.cos(xm[2])
 
 
-@kernel
+@borrowing_kernel
 def fdi_residual(ast: np.ndarray, xm: np.ndarray, w2_prev: np.ndarray, p: np.ndarray, aft: np.ndarray,
                  dt: float, t: float) -> None:
     """One control period of the acceleration-residual detector (``w2_prev``: the command of the last period)."""
@@ -186,7 +186,7 @@ def fdi_residual(ast: np.ndarray, xm: np.ndarray, w2_prev: np.ndarray, p: np.nda
     ast[S_RES_VALID] = 1.0
 
 
-@kernel
+@borrowing_kernel
 def fdi_step(ast: np.ndarray, xm: np.ndarray, esc: np.ndarray, w2_prev: np.ndarray, p: np.ndarray,
              aft: np.ndarray, dt: float, t: float) -> None:
     """Run both detectors, then let the configured one set the fault estimate and the mode."""

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from companion.saturation import saturation_filter
-from quadrotor.jit import JIT_ENABLED, inline_kernel, kernel
+from quadrotor.jit import JIT_ENABLED, borrowing_kernel, inline_kernel
 from quadrotor.mixer import apply4
 
 # Controller state vector: the framework's header, then the law's own state (Law.n_state values).
@@ -58,7 +58,7 @@ def finish_output(cst: np.ndarray, out: np.ndarray, w2_max: float) -> None:
         out[O_USAT + i] = cst[C_USAT + i]
 
 
-@kernel
+@borrowing_kernel
 def output_stage(cst: np.ndarray, out: np.ndarray, lim: np.ndarray, minv: np.ndarray, mix: np.ndarray,
                  w2_max: float, dt: float, w2_output: bool) -> None:
     """The output stage for a plain Python law (which has no allocation hook), after it wrote out[O_UCMD:]."""

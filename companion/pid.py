@@ -6,10 +6,10 @@ forward-Euler sum with no anti-windup, as the classical PID the paper compares a
 
 from __future__ import annotations
 
-from quadrotor.jit import kernel
+from quadrotor.jit import borrowing_kernel
 
 
-@kernel
+@borrowing_kernel
 def pid_channel(e: float, de: float, integral: float, kp: float, ki: float, kd: float,
                 dt: float) -> tuple[float, float]:
     """Return (u, integral_next)."""

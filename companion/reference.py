@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from quadrotor.jit import kernel
+from quadrotor.jit import borrowing_kernel
 
 REFERENCE_MODES = ("ramp", "step", "step-ahead")
 # Layout of a reference vector.
@@ -20,7 +20,7 @@ R_POS, R_VEL, R_ACC, R_YAW = 0, 3, 6, 9
 N_REF = 10
 
 
-@kernel
+@borrowing_kernel
 def reference_at(t: float, times: np.ndarray, points: np.ndarray, yaws: np.ndarray, mode: int,
                  out: np.ndarray) -> None:
     n = times.shape[0]

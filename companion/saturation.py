@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadrotor.airframe import Airframe
-from quadrotor.jit import kernel
+from quadrotor.jit import borrowing_kernel
 
 
 @dataclass(frozen=True)
@@ -43,7 +43,7 @@ class ActuatorLimits:
         return {"lo": list(self.lo), "hi": list(self.hi), "rate": list(self.rate), "tau": self.tau}
 
 
-@kernel
+@borrowing_kernel
 def saturation_filter(u_cmd: np.ndarray, u_sat: np.ndarray, lim: np.ndarray, dt: float) -> None:
     """Advance the filter state ``u_sat`` (in place) by one control period towards the command ``u_cmd``."""
     alpha = 1.0 - np.exp(-lim[12] * dt)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadrotor.jit import kernel
+from quadrotor.jit import inline_kernel
 
 CRASH_REASONS = ("", "non-finite state", "ground impact", "tilt beyond limit", "position error beyond limit")
 CRASH_NONFINITE, CRASH_GROUND, CRASH_TILT, CRASH_POSITION = 1, 2, 3, 4
@@ -33,7 +33,7 @@ class CrashCriteria:
         return np.array([math.radians(self.max_tilt_deg), self.max_position_error_m])
 
 
-@kernel
+@inline_kernel
 def physical_crash(x: np.ndarray, taken_off: float, crit: np.ndarray) -> int:
     for j in range(x.shape[0]):
         if not math.isfinite(x[j]):

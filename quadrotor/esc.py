@@ -14,27 +14,27 @@ import math
 
 import numpy as np
 
-from quadrotor.jit import kernel
+from quadrotor.jit import borrowing_kernel
 
 RPM_MAX = 65535  # uint16 field
 RPM_PER_W = 60.0 / (2.0 * math.pi)
 
 
-@kernel
+@borrowing_kernel
 def esc_rpm(w2: float) -> float:
     """The ``rpm`` field for an applied squared speed ``w2`` (half-to-even rounding, as Python's round)."""
     v = np.rint(math.sqrt(max(0.0, w2)) * RPM_PER_W)
     return v if v < RPM_MAX else float(RPM_MAX)
 
 
-@kernel
+@borrowing_kernel
 def w2_from_rpm(rpm: float) -> float:
     """The squared speed (paper units) that an ``rpm`` field stands for."""
     w = rpm / RPM_PER_W
     return w * w
 
 
-@kernel
+@borrowing_kernel
 def esc_sample_into(w2_applied: np.ndarray, fresh: float, out: np.ndarray) -> None:
     """The companion's ESC input vector: [rpm1..rpm4, fresh]; ``fresh`` = 1 when a new message arrived."""
     for i in range(4):

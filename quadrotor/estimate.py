@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from quadrotor.config_file import read_mapping
-from quadrotor.jit import kernel
+from quadrotor.jit import borrowing_kernel
 from quadrotor.prng import normal_pair
 
 CHANNELS = ("attitude", "rates", "position", "velocity")
@@ -168,7 +168,7 @@ def load_state_noise(name_or_path: str) -> StateNoise:
     return StateNoise(str(path), **chans)
 
 
-@kernel
+@borrowing_kernel
 def estimate_into(ep: np.ndarray, seed: float, step: int, x: np.ndarray, es: np.ndarray, out: np.ndarray) -> None:
     """The estimate the autopilot publishes at control step ``step`` for true state ``x``; call once per step, in
     order. A non-finite state passes through (the crash shows as it is)."""

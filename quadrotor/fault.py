@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadrotor.jit import kernel
+from quadrotor.jit import inline_kernel
 from quadrotor.prng import uniform
 from quadrotor.protocol import FAULT_CODE_BY_KIND, FAULT_KIND_BY_CODE  # noqa: F401 (re-exported)
 
@@ -159,7 +159,7 @@ def parse_fault_spec(text: str) -> Fault:
     return Fault(kind=kind, motor=motor, **values)  # type: ignore[arg-type]
 
 
-@kernel
+@inline_kernel
 def _severity(fault: np.ndarray, at: int, t_us: float) -> float:
     """How far the fault of slot ``at`` has developed at ``t_us``: 0 before its onset, then up to 1 over its ramp."""
     dt = t_us - fault[at + F_ONSET_US]
@@ -171,7 +171,7 @@ def _severity(fault: np.ndarray, at: int, t_us: float) -> float:
     return 1.0
 
 
-@kernel
+@inline_kernel
 def apply_motor_limits(w2_cmd: np.ndarray, t_us: float, fault: np.ndarray, w2_max: float,
                        w2_out: np.ndarray, cap_out: np.ndarray) -> None:
     """The squared speeds the motors are driven to: clipped to [0, cap], cap = w2_max or the faults' limit."""

@@ -12,17 +12,21 @@ import math
 
 import numpy as np
 
-from quadrotor.jit import kernel
+from quadrotor.jit import borrowing_kernel
 
 # ENU <-> NED swaps x and y and negates z; FLU <-> FRD negates y and z. Both are their own inverse.
 _ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 _FLU_FRD = np.diag([1.0, -1.0, -1.0])
 
 
-@kernel
+@borrowing_kernel
 def wrap_pi(a: float) -> float:
     """Wrap an angle to (-pi, pi]."""
-    w = (a + math.pi) % (2.0 * math.pi)
+    w = a + math.pi
+    # % only when w is outside [0, 2 pi), where it would not return w itself: the same result, without an fmod call
+    # in the common case (the yaw error of every control period).
+    if not 0.0 <= w < 2.0 * math.pi:
+        w = w % (2.0 * math.pi)
     if w == 0.0:
         w = 2.0 * math.pi
     return w - math.pi
@@ -40,7 +44,7 @@ def rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
     ])
 
 
-@kernel
+@borrowing_kernel
 def euler_enu_to_ned(phi: float, theta: float, psi: float) -> tuple[float, float, float]:
     """Euler angles of FLU-in-ENU to those of FRD-in-NED: (phi, -theta, pi/2 - psi), yaw wrapped.
 
@@ -49,7 +53,7 @@ def euler_enu_to_ned(phi: float, theta: float, psi: float) -> tuple[float, float
     return phi, -theta, wrap_pi(math.pi / 2.0 - psi)
 
 
-@kernel
+@borrowing_kernel
 def euler_ned_to_enu(roll: float, pitch: float, yaw: float) -> tuple[float, float, float]:
     return roll, -pitch, wrap_pi(math.pi / 2.0 - yaw)
 
@@ -58,7 +62,7 @@ def rotation_enu_to_ned(r_enu_flu: np.ndarray) -> np.ndarray:
     return _ENU_NED @ r_enu_flu @ _FLU_FRD
 
 
-@kernel
+@borrowing_kernel
 def body_rates_from_euler_rates(phi: float, theta: float, dphi: float, dtheta: float,
                                 dpsi: float) -> tuple[float, float, float]:
     """(p, q, r) in the body frame from ZYX Euler-angle rates (same handedness, e.g. FLU from ENU angles)."""
@@ -70,7 +74,7 @@ def body_rates_from_euler_rates(phi: float, theta: float, dphi: float, dtheta: f
     return p, q, r
 
 
-@kernel
+@borrowing_kernel
 def euler_rates_from_body_rates(phi: float, theta: float, p: float, q: float,
                                 r: float) -> tuple[float, float, float]:
     """Inverse of :func:`body_rates_from_euler_rates`; singular at theta = +-pi/2 (as the paper's Eq. 4 is)."""
@@ -82,7 +86,7 @@ def euler_rates_from_body_rates(phi: float, theta: float, p: float, q: float,
     return dphi, dtheta, dpsi
 
 
-@kernel
+@borrowing_kernel
 def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
     """(w, x, y, z) of the ZYX rotation, the convention of MAVLink's attitude quaternions."""
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
@@ -94,7 +98,7 @@ def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float,
             cr * cp * sy - sr * sp * cy)
 
 
-@kernel
+@borrowing_kernel
 def euler_from_quaternion(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
     w, x, y, z = q
     n = math.sqrt(w * w + x * x + y * y + z * z)

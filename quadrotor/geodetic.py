@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from quadrotor.jit import kernel
+from quadrotor.jit import borrowing_kernel
 
 _A = 6378137.0
 _F = 1.0 / 298.257223563
@@ -43,7 +43,7 @@ class Home:
         return cls(lat, lon, alt)
 
 
-@kernel
+@borrowing_kernel
 def _ecef(lat: float, lon: float, alt: float) -> tuple[float, float, float]:
     sl, cl = math.sin(lat), math.cos(lat)
     n = _A / math.sqrt(1.0 - _E2 * sl * sl)
@@ -55,7 +55,7 @@ def enu_to_geodetic(e: float, n: float, u: float, home: Home) -> tuple[float, fl
     return enu_to_geodetic_k(e, n, u, home.lat_deg, home.lon_deg, home.alt_m)
 
 
-@kernel
+@borrowing_kernel
 def enu_to_geodetic_k(e: float, n: float, u: float, lat0_deg: float, lon0_deg: float,
                       alt0_m: float) -> tuple[float, float, float]:
     lat0, lon0 = math.radians(lat0_deg), math.radians(lon0_deg)

@@ -76,6 +76,23 @@ def kernel(fn: F) -> F:
     return _numba.njit(cache=True, fastmath=False, nogil=True)(fn)  # type: ignore[no-any-return]
 
 
+def borrowing_kernel(fn: F) -> F:
+    """Like :func:`kernel`, compiled without numba's reference counting (``_nrt=False``): for the kernels of the
+    vehicle-step path, which only read and write arrays their caller owns and never allocate or keep one.
+
+    With reference counting, every view a kernel takes (``k[4]``, ``out[O_REF:O_REF + 10]``) costs an atomic
+    increment and decrement of its array's count: measured, about half of the batch loop's time went to those two
+    instructions (benchmarks/bench_core.py, perf). The arithmetic is untouched, so every path stays bit-identical.
+    A kernel that allocates fails to compile here (numba names the allocation): use :func:`kernel` for it.
+    ``_nrt`` is a numba option of long standing that its own test suite uses, not part of its documented API:
+    tests/test_kernels.py flies a control period through kernels compiled both ways and requires the same bits, so
+    a numba upgrade that changed it would show there.
+    """
+    if _numba is None:
+        return fn
+    return _numba.njit(cache=True, fastmath=False, nogil=True, _nrt=False)(fn)  # type: ignore[no-any-return]
+
+
 def inline_kernel(fn: F) -> F:
     """Like :func:`kernel`, and inlined into every compiled caller at numba's IR level (``inline="always"``): for
     the small steps the framework calls once a control period through a seam (companion.law_kernels), so that the

@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from quadrotor.airframe import Airframe
-from quadrotor.jit import kernel
+from quadrotor.jit import inline_kernel
 
 
 def mixer_matrix(af: Airframe) -> np.ndarray:
@@ -37,14 +37,14 @@ def inverse_mixer_matrix(af: Airframe) -> np.ndarray:
     ])
 
 
-@kernel
+@inline_kernel
 def apply4(mat: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
     """out = mat @ v for a 4x4 matrix, with a fixed summation order (deterministic, no BLAS)."""
     for i in range(4):
         out[i] = mat[i, 0] * v[0] + mat[i, 1] * v[1] + mat[i, 2] * v[2] + mat[i, 3] * v[3]
 
 
-@kernel
+@inline_kernel
 def rotor_imbalance(w2: np.ndarray) -> float:
     """Omega_r = w1 - w2 + w3 - w4 from the squared speeds (Section 2, below Eq. 1)."""
     return (math.sqrt(max(w2[0], 0.0)) - math.sqrt(max(w2[1], 0.0))

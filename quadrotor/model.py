@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from quadrotor.airframe import Airframe
-from quadrotor.jit import kernel
+from quadrotor.jit import inline_kernel
 
 PHI, DPHI, THETA, DTHETA, PSI, DPSI, X, DX, Y, DY, Z, DZ = range(12)
 N_STATE = 12
@@ -52,7 +52,7 @@ def model_params(af: Airframe) -> np.ndarray:
     return p
 
 
-@kernel
+@inline_kernel
 def rotational_drag(rate: float, drag_abs: float) -> float:
     """The rate-squared factor of the rotational drag: rate^2 as printed (readings #13), or rate*|rate|."""
     if drag_abs != 0.0:
@@ -60,7 +60,7 @@ def rotational_drag(rate: float, drag_abs: float) -> float:
     return rate * rate
 
 
-@kernel
+@inline_kernel
 def derivatives(x: np.ndarray, u: np.ndarray, omega_r: float, p: np.ndarray, air: np.ndarray,
                 out: np.ndarray) -> None:
     """Eq. (3) (equivalently Eq. 1): write dX/dt for one vehicle into ``out``.

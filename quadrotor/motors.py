@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadrotor.jit import kernel
+from quadrotor.jit import borrowing_kernel
 
 # Parameter vector: [on, exp(-h/tau), max change of w per substep (0: none)].
 MP_ON, MP_DECAY, MP_MAX_STEP = range(3)
@@ -51,7 +51,7 @@ class MotorDynamics:
         return v
 
 
-@kernel
+@borrowing_kernel
 def motor_lag(mp: np.ndarray, target_w2: np.ndarray, omega: np.ndarray, w2_out: np.ndarray) -> None:
     """Advance the four rotor speeds ``omega`` one substep towards ``target_w2``; the applied w^2 into ``w2_out``."""
     for i in range(4):

@@ -17,7 +17,7 @@ from quadrotor.airframe import Airframe
 from quadrotor.crash import CRASH_REASONS, CrashCriteria, physical_crash
 from quadrotor.estimate import N_ESTIMATE, N_ESTIMATE_STATE, estimate_into
 from quadrotor.fault import Fault, apply_motor_limits, fault_vector
-from quadrotor.jit import kernel
+from quadrotor.jit import borrowing_kernel, inline_kernel, kernel
 from quadrotor.mixer import apply4, mixer_matrix, rotor_imbalance
 from quadrotor.model import N_STATE, derivatives, model_params
 from quadrotor.motors import MP_ON, N_MOTOR, motor_lag
@@ -78,7 +78,7 @@ class Timing:
         return self.period_us * 1e-6
 
 
-@kernel
+@inline_kernel
 def _rk4_substep(x: np.ndarray, u: np.ndarray, omega_r: float, p: np.ndarray, air: np.ndarray, h: float,
                  k: np.ndarray) -> None:
     n = x.shape[0]
@@ -96,7 +96,7 @@ def _rk4_substep(x: np.ndarray, u: np.ndarray, omega_r: float, p: np.ndarray, ai
         x[j] = x[j] + (h / 6.0) * (k[0, j] + 2.0 * k[1, j] + 2.0 * k[2, j] + k[3, j])
 
 
-@kernel
+@borrowing_kernel
 def advance_world(x: np.ndarray, w2_cmd: np.ndarray, t0_us: float, period_us: float, n_sub: int, p: np.ndarray,
                   mix: np.ndarray, w2_max: float, fault: np.ndarray, crit: np.ndarray, status: np.ndarray,
                   w2_applied: np.ndarray, w2_cap: np.ndarray, k: np.ndarray, wv: np.ndarray,
@@ -111,7 +111,7 @@ def advance_world(x: np.ndarray, w2_cmd: np.ndarray, t0_us: float, period_us: fl
     """
     if status[S_CRASH] != 0.0:
         return
-    step = int(t0_us // period_us)
+    step = int(t0_us) // int(period_us)  # whole microseconds: exact, and no fmod per period
     air = wst[WS_AIR:WS_AIR + 3]
     wind_step(wv[WV_WIND:WV_WIND + N_WIND], wv[WV_SEED], step, t0_us, wst[WS_WIND:WS_WIND + N_WIND_STATE], air)
     mp = wv[WV_MOTOR:WV_MOTOR + N_MOTOR]

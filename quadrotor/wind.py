@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadrotor.jit import kernel
+from quadrotor.jit import borrowing_kernel
 from quadrotor.prng import normal_pair
 
 FT = 0.3048  # m
@@ -204,7 +204,7 @@ class Wind:
         return d
 
 
-@kernel
+@borrowing_kernel
 def _second_order_step(wp: np.ndarray, at: int, ws: np.ndarray, j: int, n1: float, n2: float) -> float:
     x1 = ws[j]
     x2 = ws[j + 1]
@@ -214,14 +214,14 @@ def _second_order_step(wp: np.ndarray, at: int, ws: np.ndarray, j: int, n1: floa
     return wp[at + 5] * ws[j] + wp[at + 6] * ws[j + 1]
 
 
-@kernel
+@borrowing_kernel
 def _second_order_start(wp: np.ndarray, at: int, ws: np.ndarray, j: int, n1: float, n2: float) -> float:
     ws[j] = wp[at + 7] * n1
     ws[j + 1] = wp[at + 8] * n1 + wp[at + 9] * n2
     return wp[at + 5] * ws[j] + wp[at + 6] * ws[j + 1]
 
 
-@kernel
+@borrowing_kernel
 def turbulence_step(wp: np.ndarray, seed: float, step: int, ws: np.ndarray, out: np.ndarray) -> None:
     """The turbulence components (u, v, w) of control step ``step`` into ``out``; call once per step, in order
     (step 0 draws the stationary start)."""
@@ -240,7 +240,7 @@ def turbulence_step(wp: np.ndarray, seed: float, step: int, ws: np.ndarray, out:
     out[0] = wp[WP_U_C] * ws[WS_U]
 
 
-@kernel
+@borrowing_kernel
 def wind_step(wp: np.ndarray, seed: float, step: int, t_us: float, ws: np.ndarray, out: np.ndarray) -> None:
     """The air's ENU velocity over control step ``step`` (starting at mission time ``t_us``) into ``out`` (3)."""
     out[0] = 0.0

@@ -16,7 +16,7 @@ import numpy as np
 
 from quadrotor import frames
 from quadrotor.geodetic import Home, enu_to_geodetic_k, geodetic_to_enu
-from quadrotor.jit import kernel
+from quadrotor.jit import borrowing_kernel, inline_kernel
 
 STATE_SOURCES = ("standard", "hil")
 # Order of the 12 floats of the standard pair: ATTITUDE (roll, pitch, yaw, rollspeed, pitchspeed, yawspeed) then
@@ -24,7 +24,7 @@ STATE_SOURCES = ("standard", "hil")
 STANDARD_FIELDS = ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed", "x", "y", "z", "vx", "vy", "vz")
 
 
-@kernel
+@borrowing_kernel
 def encode_standard_into(x: np.ndarray, out: np.ndarray) -> None:
     """Paper state (ENU/FLU, Euler rates) -> the 12 float32 values of ATTITUDE + LOCAL_POSITION_NED."""
     roll, pitch, yaw = frames.euler_enu_to_ned(x[0], x[2], x[4])
@@ -34,7 +34,7 @@ def encode_standard_into(x: np.ndarray, out: np.ndarray) -> None:
         out[i] = np.float32(vals[i])
 
 
-@kernel
+@borrowing_kernel
 def decode_standard_into(f: np.ndarray, out: np.ndarray) -> None:
     """Inverse of :func:`encode_standard_into` (exact kinematics, float64 arithmetic on the float32 values)."""
     phi, theta, psi = frames.euler_ned_to_enu(f[0], f[1], f[2])
@@ -53,7 +53,7 @@ def decode_standard_into(f: np.ndarray, out: np.ndarray) -> None:
     out[11] = -f[11]
 
 
-@kernel
+@inline_kernel
 def measure_standard_into(x: np.ndarray, scratch: np.ndarray, out: np.ndarray) -> None:
     """What the companion decodes from the standard pair for true state ``x`` (non-finite states pass through)."""
     finite = True
@@ -97,7 +97,7 @@ class HilFields:
     vz: int
 
 
-@kernel
+@borrowing_kernel
 def encode_hil_into(x: np.ndarray, lat0: float, lon0: float, alt0: float, out: np.ndarray) -> None:
     """The 13 state values of HIL_STATE_QUATERNION (quaternion w, x, y, z and body rates as float32; lat, lon
     in 1e-7 degrees, alt in mm, vx, vy, vz in cm/s as integers held in floats) for the home (lat0, lon0, alt0)."""
@@ -147,7 +147,7 @@ def measure(x: np.ndarray, source: str, home: Home) -> np.ndarray:
     raise ValueError(f"state source {source!r} is not known; allowed: {', '.join(STATE_SOURCES)}")
 
 
-@kernel
+@inline_kernel
 def motor_command_scaled_into(w2_cmd: np.ndarray, w2_max_cmd: float, w2_max_plant: float, out: np.ndarray) -> None:
     """The squared speeds the plant applies for a command sent in ``HIL_ACTUATOR_CONTROLS``: normalised by the
     controller's w2_max, carried as float32, clamped to [0, 1] (NaN to 0), scaled back by the plant's (they differ
@@ -159,7 +159,7 @@ def motor_command_scaled_into(w2_cmd: np.ndarray, w2_max_cmd: float, w2_max_plan
         out[i] = v * w2_max_plant
 
 
-@kernel
+@borrowing_kernel
 def motor_command_into(w2_cmd: np.ndarray, w2_max: float, out: np.ndarray) -> None:
     """:func:`motor_command_scaled_into` with one w2_max for controller and plant."""
     motor_command_scaled_into(w2_cmd, w2_max, w2_max, out)

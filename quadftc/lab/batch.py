@@ -33,7 +33,7 @@ from companion.law_kernels import C_LAW, N_ESC, N_OUT, O_REF, O_UCMD, O_W2, cont
 from quadftc.lab.verdict import A_CRASH, verdict_end, verdict_row
 from quadrotor.esc import esc_sample_into
 from quadrotor.estimate import N_ESTIMATE, N_ESTIMATE_STATE, estimate_into
-from quadrotor.jit import parallel_kernel, prange
+from quadrotor.jit import borrowing_kernel, parallel_kernel, prange
 from quadrotor.model import N_STATE
 from quadrotor.physics import S_CRASH, advance_world
 from quadrotor.wire import measure_standard_into, motor_command_scaled_into
@@ -42,58 +42,53 @@ from quadrotor.world import N_WORLD_STATE, WS_EST, WV_EST, WV_SEED
 control = control_kernel({spec!r})
 
 
+@borrowing_kernel
+def fly_vehicle(fault, n_steps, period_us, n_sub, p, mix, w2_max, crit, times, points, yaws, ref_mode, prm, lim,
+                minv, dt, esc_period_us, wv, pp, pmix, pw2, a, x, xrow, xe, xm, scratch, status, cst, out, w2cmd,
+                w2wire, w2a, w2c, k, esc, wst):
+    """One vehicle's flight on scratch arrays its caller owns: no reference counting in the step loop
+    (quadrotor.jit.borrowing_kernel), whatever views the kernels below take."""
+    est_p = wv[WV_EST:WV_EST + N_ESTIMATE]
+    est_s = wst[WS_EST:WS_EST + N_ESTIMATE_STATE]
+    seed = wv[WV_SEED]
+    period_i = int(period_us)
+    esc_i = int(esc_period_us)
+    steps = 0
+    for step in range(n_steps):
+        t = (step * period_us) / 1e6
+        estimate_into(est_p, seed, step, x, est_s, xe)
+        measure_standard_into(xe, scratch, xm)
+        if esc_i > 0 and (step * period_i) % esc_i == 0:
+            esc_sample_into(w2a, 1.0, esc)
+        else:
+            esc[4] = 0.0
+        control(t, xm, times, points, yaws, ref_mode, prm, p, lim, minv, mix, w2_max, dt, esc, cst, out)
+        for j in range(N_STATE):
+            xrow[j] = x[j]
+        for j in range(4):
+            w2cmd[j] = out[O_W2 + j]
+        motor_command_scaled_into(w2cmd, w2_max, pw2, w2wire)
+        advance_world(x, w2wire, step * period_us, period_us, n_sub, pp, pmix, pw2, fault, crit, status, w2a,
+                      w2c, k, wv, wst)
+        verdict_row(a, t, xrow, out[O_REF:O_REF + 10], out[O_UCMD:O_UCMD + 4], w2cmd, w2c, lim, crit)
+        steps = step + 1
+        if a[A_CRASH] != 0.0 or status[S_CRASH] != 0.0:
+            break
+    verdict_end(a, (steps * period_us) / 1e6, x, crit)
+
+
 @parallel_kernel
 def fly_batch(faults, n_steps, period_us, n_sub, p, mix, w2_max, crit, times, points, yaws, ref_mode, prm, lim, minv,
               dt, esc_period_us, n_cst, worlds, plant_p, plant_mix, plant_w2_max, acc, info):
     """Vehicle i flies with fault vector faults[i] in world worlds[i] (quadrotor.world), its plant's model
     plant_p[i] / plant_mix[i] / plant_w2_max[i] (quadrotor.mismatch); the controller is the same for all."""
     for i in prange(faults.shape[0]):
-        x = np.zeros(N_STATE)
-        xrow = np.zeros(N_STATE)
-        xe = np.zeros(N_STATE)
-        xm = np.zeros(N_STATE)
-        scratch = np.zeros(N_STATE)
-        status = np.zeros(3)
         cst = np.zeros(n_cst)
-        out = np.zeros(N_OUT)
-        w2cmd = np.zeros(4)
-        w2wire = np.zeros(4)
-        w2a = np.zeros(4)
-        w2c = np.zeros(4)
-        k = np.zeros((6, N_STATE))
-        esc = np.zeros(N_ESC)
-        wst = np.zeros(N_WORLD_STATE)
-        a = acc[i]
-        fault = faults[i]
-        wv = worlds[i]
-        pp = plant_p[i]
-        pmix = plant_mix[i]
-        pw2 = plant_w2_max[i]
-        est_p = wv[WV_EST:WV_EST + N_ESTIMATE]
-        est_s = wst[WS_EST:WS_EST + N_ESTIMATE_STATE]
-        seed = wv[WV_SEED]
-        steps = 0
-        for step in range(n_steps):
-            t = (step * period_us) / 1e6
-            estimate_into(est_p, seed, step, x, est_s, xe)
-            measure_standard_into(xe, scratch, xm)
-            if esc_period_us > 0.0 and (step * period_us) % esc_period_us == 0.0:
-                esc_sample_into(w2a, 1.0, esc)
-            else:
-                esc[4] = 0.0
-            control(t, xm, times, points, yaws, ref_mode, prm, p, lim, minv, mix, w2_max, dt, esc, cst, out)
-            for j in range(N_STATE):
-                xrow[j] = x[j]
-            for j in range(4):
-                w2cmd[j] = out[O_W2 + j]
-            motor_command_scaled_into(w2cmd, w2_max, pw2, w2wire)
-            advance_world(x, w2wire, step * period_us, period_us, n_sub, pp, pmix, pw2, fault, crit, status, w2a,
-                          w2c, k, wv, wst)
-            verdict_row(a, t, xrow, out[O_REF:O_REF + 10], out[O_UCMD:O_UCMD + 4], w2cmd, w2c, lim, crit)
-            steps = step + 1
-            if a[A_CRASH] != 0.0 or status[S_CRASH] != 0.0:
-                break
-        verdict_end(a, (steps * period_us) / 1e6, x, crit)
+        fly_vehicle(faults[i], n_steps, period_us, n_sub, p, mix, w2_max, crit, times, points, yaws, ref_mode, prm,
+                    lim, minv, dt, esc_period_us, worlds[i], plant_p[i], plant_mix[i], plant_w2_max[i], acc[i],
+                    np.zeros(N_STATE), np.zeros(N_STATE), np.zeros(N_STATE), np.zeros(N_STATE), np.zeros(N_STATE),
+                    np.zeros(3), cst, np.zeros(N_OUT), np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4),
+                    np.zeros((6, N_STATE)), np.zeros(N_ESC), np.zeros(N_WORLD_STATE))
         for j in range(info.shape[1]):
             info[i, j] = cst[C_LAW + j]
 '''

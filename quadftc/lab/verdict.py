@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from quadrotor.crash import CRASH_POSITION, CRASH_REASONS, physical_crash
-from quadrotor.jit import kernel
+from quadrotor.jit import borrowing_kernel, inline_kernel
 from quadrotor.physics import TAKEOFF_HEIGHT_M
 
 (A_ROWS, A_SUM_E2, A_MAX_E, A_MAX_TILT, A_FINAL_E, A_CRASH, A_CRASH_T, A_YAW_LOST_T, A_TAKEN_OFF, A_END_T) = range(10)
@@ -30,7 +30,7 @@ def new_accumulator() -> np.ndarray:
     return acc
 
 
-@kernel
+@borrowing_kernel
 def _physical(acc: np.ndarray, t: float, x: np.ndarray, crit: np.ndarray) -> bool:
     """Take-off and the plant's own criteria for state ``x`` at ``t``; True when it is a crash."""
     if x[10] > TAKEOFF_HEIGHT_M:
@@ -43,7 +43,7 @@ def _physical(acc: np.ndarray, t: float, x: np.ndarray, crit: np.ndarray) -> boo
     return code != 0
 
 
-@kernel
+@inline_kernel
 def verdict_row(acc: np.ndarray, t: float, x: np.ndarray, ref: np.ndarray, u_cmd: np.ndarray, w2_cmd: np.ndarray,
                 w2_cap: np.ndarray, lim: np.ndarray, crit: np.ndarray) -> None:
     """Account one flown control period: true state ``x`` at time ``t`` against the reference ``ref``."""
@@ -71,7 +71,7 @@ def verdict_row(acc: np.ndarray, t: float, x: np.ndarray, ref: np.ndarray, u_cmd
         acc[A_CRASH_T] = t
 
 
-@kernel
+@borrowing_kernel
 def verdict_end(acc: np.ndarray, t: float, x: np.ndarray, crit: np.ndarray) -> None:
     """Account the state at the end of the last period flown (a crash inside that period shows here)."""
     if acc[A_CRASH] == 0.0:
