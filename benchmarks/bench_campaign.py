@@ -8,12 +8,18 @@ The default is the goal's campaign: 4 laws x 201 gamma x 4 motors x 5 onset time
 (ramp reference). Smaller ones for a quick look: ``--gamma-step 0.05 --duration 20``.
 
     .venv/bin/python benchmarks/bench_campaign.py [--laws cismc,pid,aftc,pd] [--repeat 2] [--workers 2]
+
+``--before TREE`` adds a third engine, ``before``: the local engine of another checkout (``git archive REV | tar -x
+-C TREE``), run with ``PYTHONPATH=TREE``, in the same rotation, so that a change is measured against the code it
+replaces under the same load. Each local run's CPU time (the command and its worker processes) is printed too:
+on a shared machine it is the steadier figure.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -32,13 +38,19 @@ def spec_doc(a: argparse.Namespace) -> dict:
                      "fault_time": [float(t) for t in a.onsets.split(",")]}}
 
 
-def run(cmd: list[str], env: dict[str, str]) -> float:
-    t0 = time.perf_counter()
+def _children_cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def run(cmd: list[str], env: dict[str, str]) -> tuple[float, float]:
+    """Wall and CPU seconds (the command and every process it waited for)."""
+    cpu0, t0 = _children_cpu(), time.perf_counter()
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t0
     if res.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({res.returncode}):\n{res.stderr[-3000:]}")
-    return wall
+    return wall, _children_cpu() - cpu0
 
 
 def main() -> None:
@@ -51,6 +63,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--chunk", type=int, default=256)
     ap.add_argument("--keep", type=Path, default=None, help="keep the campaign directories here")
+    ap.add_argument("--before", type=Path, default=None, help="also run the local engine of this source tree")
+    ap.add_argument("--engines", default="local,dask", help="which of local, dask (and before) to run")
     a = ap.parse_args()
     from distributed import Client, LocalCluster
 
@@ -78,36 +92,47 @@ def main() -> None:
         cmds = {"local": [*quadftc, str(spec), "--no-progress", "--chunk", str(a.chunk)],
                 "dask": [*quadftc, str(spec), "--no-progress", "--chunk", str(a.chunk), "--engine", "dask",
                          "--scheduler", sched]}
-        for name, cmd in cmds.items():  # kernels loaded (compiled if the cache is cold) in every process first
+        envs = {"local": env, "dask": env}
+        if a.before is not None:
+            cmds["before"] = cmds["local"]
+            envs["before"] = {**env, "PYTHONPATH": str(a.before.resolve())}
+        names = [n for n in a.engines.split(",") if n in cmds]
+        if a.before is not None and "before" not in names:
+            names.append("before")
+        for name in names:  # kernels loaded (compiled if the cache is cold) in every process first
+            cmd = cmds[name]
             out = work / f"warm-{name}"
             shutil.rmtree(out, ignore_errors=True)
-            run([*cmd[:4], str(small), *cmd[5:], "--out", str(out)], env)
-        walls: dict[str, list[float]] = {"local": [], "dask": []}
+            run([*cmd[:4], str(small), *cmd[5:], "--out", str(out)], envs[name])
+        walls: dict[str, list[float]] = {n: [] for n in names}
         outs: dict[str, Path] = {}
         for r in range(a.repeat):
-            for name in (("local", "dask") if r % 2 == 0 else ("dask", "local")):
+            for name in names[r % len(names):] + names[:r % len(names)]:  # the order rotated each repeat
                 out = work / f"{name}-{r}"
                 shutil.rmtree(out, ignore_errors=True)
                 load = os.getloadavg()[0]
-                wall = run([*cmds[name], "--out", str(out)], env)
+                wall, cpu = run([*cmds[name], "--out", str(out)], envs[name])
                 walls[name].append(wall)
                 outs[name] = out
-                print(f"run {r + 1} {name:5s}: {wall:7.1f} s wall (load average {load:.2f} at start, "
+                cpu_s = f", {cpu:.1f} s CPU" if name != "dask" else ""
+                print(f"run {r + 1} {name:6s}: {wall:7.1f} s wall{cpu_s} (load average {load:.2f} at start, "
                       f"{os.getloadavg()[0]:.2f} at the end): {' '.join(cmds[name])} --out {out}", flush=True)
         tables = {n: pq.read_table(o / "results.parquet") for n, o in outs.items()}
-        t = tables["local"]
+        t = tables[names[0]]
         steps = sum(f * r for f, r in zip(t.column("flown_s").to_pylist(), t.column("physics_rate").to_pylist(),
                                           strict=True))
         print(f"{t.num_rows} flights, {steps / 1e6:.1f} M vehicle-steps flown (sum of flown_s x physics rate)")
-        for name in ("local", "dask"):
+        for name in names:
             w = sorted(walls[name])
             med = statistics.median(w)
-            print(f"{name:5s}: median {med:.1f} s [{w[0]:.1f}-{w[-1]:.1f}] over {len(w)} runs = "
+            print(f"{name:6s}: median {med:.1f} s [{w[0]:.1f}-{w[-1]:.1f}] over {len(w)} runs = "
                   f"{steps / med / 1e6:.2f} M vehicle-steps/s, {t.num_rows / med:.0f} flights/s")
-        ratios = [d / loc for d, loc in zip(walls["dask"], walls["local"], strict=True)]
-        ratio = statistics.median(walls["dask"]) / statistics.median(walls["local"])
-        print(f"dask / local: ratio of the medians {ratio:.3f}; per repeat {', '.join(f'{x:.3f}' for x in ratios)}")
-        print(f"rows equal (last local vs last dask run): {tables['local'].equals(tables['dask'])}")
+        for other in (n for n in ("dask", "before") if n in names and "local" in names):
+            ratios = [d / loc for d, loc in zip(walls[other], walls["local"], strict=True)]
+            ratio = statistics.median(walls[other]) / statistics.median(walls["local"])
+            print(f"{other} / local: ratio of the medians {ratio:.3f}; per repeat "
+                  f"{', '.join(f'{x:.3f}' for x in ratios)}")
+        print(f"rows equal (the last run of each): {all(tb.equals(t) for tb in tables.values())}")
     finally:
         cluster.close()
         if a.keep is None:

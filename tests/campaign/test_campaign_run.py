@@ -111,15 +111,44 @@ def _parts(out: Path) -> int:
     return len(list((out / "parts").glob("part-*.parquet")))
 
 
+def _children(pid: int) -> list[int]:
+    """The live processes whose parent is ``pid`` (from /proc; zombies are dead)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
 def _start_and_stop(cmd, out: Path, sig: int, more_than: int) -> int:
-    """Start the campaign, wait (bounded) until it has written more than ``more_than`` parts, send ``sig``."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    """Start the campaign, wait (bounded) until it has written more than ``more_than`` parts, send ``sig``; its
+    worker processes (one per kernel thread: two here) must be gone within a few seconds, whatever the signal."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "NUMBA_NUM_THREADS": "2"})
     deadline = time.monotonic() + 120
     try:
         while time.monotonic() < deadline and proc.poll() is None and _parts(out) <= more_than:
             time.sleep(0.005)
         assert proc.poll() is None, f"finished before the signal: {proc.communicate()}"
+        workers = _children(proc.pid)
+        assert len(workers) == 2, workers
         os.kill(proc.pid, sig)
+        proc.wait(timeout=60)  # not communicate(): workers left behind would hold its pipes open
+        gone = time.monotonic() + 10
+        while time.monotonic() < gone and any(_alive(w) for w in workers):
+            time.sleep(0.01)
+        assert not [w for w in workers if _alive(w)], f"workers left after {signal.Signals(sig).name}"
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:

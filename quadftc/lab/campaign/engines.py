@@ -1,10 +1,11 @@
 """Where a campaign's tasks run.
 
-``local`` (the default) flies them in this process, one after another: the batch kernel itself spreads each
-chunk's vehicles over every core (numba's prange), so a pool of processes would only add start-up, a JIT load
-per process and pickling of every result, and threads would fight over the same cores. ``dask`` submits each
-task to a Dask distributed scheduler; a worker runs the very same function (quadftc must be installed there).
-Both hand each finished task to ``on_result`` as it comes, in whatever order the tasks finish.
+``local`` (the default) flies them on this machine: with several cores and several chunks, on one spawned
+single-threaded worker process per core (quadftc.lab.campaign.pool), this process writing the results; with one
+core or one chunk, in this process, the batch kernel spreading the chunk over the cores (numba's prange).
+``dask`` submits each task to a Dask distributed scheduler; a worker runs the very same function (quadftc must
+be installed there). All hand each finished task to ``on_result`` as it comes, in whatever order the tasks
+finish.
 """
 
 from __future__ import annotations
@@ -18,7 +19,23 @@ ENGINES = ("local", "dask")
 OnResult = Callable[[Task, dict[str, list[Any]]], None]
 
 
-def run_local(tasks: list[Task], on_result: OnResult) -> None:
+def local_workers() -> int:
+    """The local engine's worker count: the kernel's thread count (every core, or NUMBA_NUM_THREADS)."""
+    try:
+        import numba
+
+        return int(numba.get_num_threads())
+    except ImportError:  # pragma: no cover
+        return 1
+
+
+def run_local(tasks: list[Task], on_result: OnResult, workers: int | None = None) -> None:
+    workers = local_workers() if workers is None else workers
+    if workers > 1 and len(tasks) > 1:
+        from quadftc.lab.campaign.pool import run_pool
+
+        run_pool(tasks, on_result, workers)
+        return
     for task in tasks:
         on_result(task, run_task(task))
 
