@@ -48,10 +48,13 @@ RUN useradd --uid "$UID" --create-home --shell /usr/sbin/nologin quadftc \
 USER quadftc
 WORKDIR /flights
 # Compile the numba kernels once, here, into NUMBA_CACHE_DIR: otherwise every container compiles them at start
-# (about 15 s of CPU each; plant and companion starting together on two cores take twice that).
+# (about 15 s of CPU each; plant and companion starting together on two cores take twice that). The sweep
+# compiles the batch kernel of each built-in law: what a campaign worker (the compose `campaign` profile) flies.
 # The cache stays writable by any uid: numba refuses to decorate a function whose cache folder it cannot write.
-RUN quadftc simulate --duration 2 --no-plots --out /tmp/warm-up >/dev/null && rm -rf /tmp/warm-up \
-    && chmod -R a+rwX "$NUMBA_CACHE_DIR" "$MPLCONFIGDIR"
+RUN quadftc simulate --duration 2 --no-plots --out /tmp/warm-up >/dev/null \
+    && quadftc sweep --controller cismc,pid,aftc --duration 0.5 --resolution 0.5 --no-progress --json \
+        --out /tmp/warm-up/sweep >/dev/null \
+    && rm -rf /tmp/warm-up && chmod -R a+rwX "$NUMBA_CACHE_DIR" "$MPLCONFIGDIR"
 
 # 14540: plant -> companion (offboard link), 14550: plant -> ground station. UDP, as in PX4 SITL.
 EXPOSE 14540/udp 14550/udp

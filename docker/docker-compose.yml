@@ -149,7 +149,7 @@ services:
       - ground
 
   # The campaign profile: a Dask scheduler and workers for `quadftc campaign --engine dask` (docs/campaigns.md).
-  #   docker compose -f docker/docker-compose.yml -p quadftc --profile campaign up -d --scale worker=4 scheduler worker
+  #   WORKER_THREADS=1 docker compose -f docker/docker-compose.yml -p quadftc --profile campaign up -d --scale worker=2 scheduler worker
   #   quadftc campaign SPEC.yaml --engine dask --scheduler tcp://127.0.0.1:8786
   scheduler:
     <<: *quadftc
