@@ -103,3 +103,48 @@ def test_dask_engine_with_a_worker_killed_gives_the_local_rows(cluster, tmp_path
     rows = pq.read_table(out / "results.parquet")
     assert rows.column("flight_id").to_pylist() == list(range(n))
     assert rows.equals(pq.read_table(local))
+
+
+def test_workers_running_another_quadftc_are_refused_before_any_flight(tmp_path):
+    import shutil
+
+    repo = Path(__file__).resolve().parents[2]
+    other = tmp_path / "other"
+    for d in ("quadrotor", "companion", "quadftc", "configs", "missions"):
+        shutil.copytree(repo / d, other / d, ignore=shutil.ignore_patterns("__pycache__"))
+    with open(other / "quadrotor" / "physics.py", "a") as f:
+        f.write("\n# another version of the plant\n")
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    procs = []
+    try:
+        for args, env in ((["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"], None),
+                          (["worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard"],
+                           {**os.environ, "PYTHONPATH": str(other)})):
+            out = open(logs / f"{args[0]}.log", "w")  # noqa: SIM115 - closed with the process below
+            procs.append((subprocess.Popen([DASK, *args], stdout=out, stderr=subprocess.STDOUT, env=env), out))
+        deadline = time.monotonic() + 60
+        client = None
+        while client is None:
+            try:
+                client = distributed.Client(address, timeout="5s", set_as_default=False)
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+        client.wait_for_workers(1, timeout=60)
+        client.close(timeout=5)
+        spec = tmp_path / "spec.yaml"
+        spec.write_text(yaml.safe_dump(SPEC, sort_keys=False))
+        r = subprocess.run([sys.executable, "-m", "quadftc", "campaign", str(spec), "--out", str(tmp_path / "out"),
+                            "--engine", "dask", "--scheduler", address, "--no-progress"],
+                           capture_output=True, text=True, timeout=120)
+    finally:
+        for proc, out in procs:
+            proc.kill()
+            proc.wait(timeout=30)
+            out.close()
+    assert r.returncode == 2, r.stderr
+    assert "run another quadftc (code fingerprint" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert _parts(tmp_path / "out") == 0

@@ -51,6 +51,7 @@ def run_dask(tasks: list[Task], on_result: OnResult, scheduler: str, name: str) 
         raise RuntimeError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
     futures: dict[Any, Task] = {}
     try:
+        _check_workers(client, scheduler)
         for task in tasks:
             # A key per chunk and run: a re-run after an interruption must not meet a cancelled run's keys.
             key = f"quadftc-campaign-{name}-{task.flight_ids[0]}-{task.size}"
@@ -62,3 +63,18 @@ def run_dask(tasks: list[Task], on_result: OnResult, scheduler: str, name: str) 
         for fut in list(futures):
             fut.cancel()
         client.close(timeout=5)
+
+
+def _check_workers(client: Any, scheduler: str) -> None:
+    """Refuse workers that run another quadftc: their rows would differ from this one's (or their tasks fail)."""
+    from quadftc.lab.campaign.fingerprint import code_fingerprint
+
+    mine = code_fingerprint()
+    # A worker without this function (an older quadftc) answers with its exception: another quadftc too.
+    theirs = {addr: fp if isinstance(fp, str) else f"none: {fp!r}"[:80]
+              for addr, fp in client.run(code_fingerprint, on_error="return").items()}
+    other = sorted(addr for addr, fp in theirs.items() if fp != mine)
+    if other:
+        raise RuntimeError(f"--scheduler {scheduler}: worker(s) {', '.join(other)} run another quadftc (code "
+                           f"fingerprint {theirs[other[0]]}, here {mine}); allowed: workers with this very quadftc "
+                           "(the same source, configs and missions)")
