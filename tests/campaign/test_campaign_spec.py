@@ -3,6 +3,7 @@
 import subprocess
 import sys
 import zlib
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -128,3 +129,14 @@ def test_chunks_fill_across_every_axis_the_batch_varies_per_vehicle():
     split = parse_spec({**doc, "base": {}, "axes": {**doc["axes"], "reference": ["step", "ramp"], "duration": [5, 6]}})
     cols = flight_table(split)
     assert [t.size for t in make_tasks(split, cols, range(split.n_flights), 256)] == [per_law] * 8
+
+
+def test_a_task_stamped_with_another_code_fingerprint_is_refused_by_the_worker():
+    from quadftc.lab.campaign.fingerprint import code_fingerprint
+    from quadftc.lab.campaign.tasks import make_tasks, run_task
+
+    spec = parse_spec({"base": {"reference": "step", "duration": 0.2}, "laws": ["cismc"], "axes": {"gamma": [0.0]}})
+    (task,) = make_tasks(spec, flight_table(spec), [0], 256)
+    assert run_task(replace(task, fingerprint=code_fingerprint()))["flight_id"] == [0]
+    with pytest.raises(RuntimeError, match=r"another quadftc \(code fingerprint [0-9a-f]{16}, the campaign's 0{16}\)"):
+        run_task(replace(task, fingerprint="0" * 16))

@@ -11,6 +11,7 @@ finish.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 from quadftc.lab.campaign.tasks import Task, run_task
@@ -52,10 +53,13 @@ def run_dask(tasks: list[Task], on_result: OnResult, scheduler: str, name: str) 
     futures: dict[Any, Task] = {}
     try:
         _check_workers(client, scheduler)
+        from quadftc.lab.campaign.fingerprint import code_fingerprint
+
+        mine = code_fingerprint()
         for task in tasks:
             # A key per chunk and run: a re-run after an interruption must not meet a cancelled run's keys.
             key = f"quadftc-campaign-{name}-{task.flight_ids[0]}-{task.size}"
-            futures[client.submit(run_task, task, key=key, retries=2)] = task
+            futures[client.submit(run_task, replace(task, fingerprint=mine), key=key, retries=2)] = task
         for fut in as_completed(futures):
             on_result(futures[fut], fut.result())
             fut.release()

@@ -29,6 +29,9 @@ class Task:
     flags: dict[str, Any]  # the scenario flags (by dest) the chunk's flights share
     flight_ids: tuple[int, ...]
     vehicle_flags: tuple[dict[str, Any], ...]  # each flight's own flags (those the batch varies per vehicle)
+    # The client's code fingerprint (quadftc.lab.campaign.fingerprint), set by the dask engine: a worker with
+    # other code refuses the task, so that a worker joining mid-campaign cannot give other rows.
+    fingerprint: str | None = None
 
     @property
     def size(self) -> int:
@@ -147,6 +150,12 @@ def _fly(scenarios: list[Scenario]) -> tuple[list[dict[str, Any]], list[dict[str
 
 def run_task(task: Task) -> dict[str, list[Any]]:
     """Fly a task's vehicles in one batch; the verdict columns (and flight_id) of each, in the task's order."""
+    if task.fingerprint is not None:
+        from quadftc.lab.campaign.fingerprint import code_fingerprint
+
+        if task.fingerprint != code_fingerprint():
+            raise RuntimeError(f"this worker runs another quadftc (code fingerprint {code_fingerprint()}, the "
+                               f"campaign's {task.fingerprint}): its rows would differ; give it the campaign's quadftc")
     verdicts, reports = _fly(task_scenarios(task))
     out: dict[str, list[Any]] = {"flight_id": list(task.flight_ids), **{c: [] for c, _ in VERDICT_COLUMNS}}
     for v, det in zip(verdicts, reports, strict=True):
