@@ -192,6 +192,23 @@ def generated_module(kind: str, spec: str, text: str, digest: str) -> ModuleType
     return module
 
 
+def compile_law_parts(law: Any) -> None:
+    """Compile a law's own step and allocation hook, each with its own flags, before a loop that calls them is
+    compiled. numba compiles a callee it has no code for with the flags of the caller that needs it, and the batch's
+    vehicle loop has no reference counting (quadrotor.jit.borrowing_kernel), in which an array cannot be allocated:
+    a law whose step allocates would not compile there. Compiled first, here, the loop links the code as it is.
+    Inlined kernels (the built-ins') need nothing: they become part of the loop."""
+    if not JIT_ENABLED:
+        return
+    from numba import types
+
+    arr = types.float64[::1]
+    for fn, sig in ((law.step, (types.float64, arr, arr, arr, arr, types.float64, arr, arr, arr, arr, arr)),
+                    (law.allocate, (arr, arr, arr, arr))):
+        if fn is not None and hasattr(fn, "compile") and fn.targetoptions.get("inline", "never") == "never":
+            fn.compile(sig)
+
+
 @functools.cache
 def control_kernel(spec: str) -> Any:
     """The compiled control period of a compiled law, one per law (and per process, from the disk cache)."""

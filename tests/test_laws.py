@@ -67,6 +67,9 @@ def test_a_python_law_sweeps_one_vehicle_at_a_time_with_simulates_verdicts(law_f
         assert np.array_equal(row, fly(sc.with_gamma(float(g)), record=False).acc, equal_nan=True)
     compiled = run_batch(sc.with_controller(f"{law_file}:COMPILED"), gammas)  # the batch kernel of this law
     assert np.array_equal(acc, compiled, equal_nan=True)
+    # a step that allocates: compiled on its own with reference counting, then called from the borrowing loop
+    allocating = run_batch(sc.with_controller(f"{law_file}:ALLOCATING"), gammas)
+    assert np.array_equal(acc, allocating, equal_nan=True)
 
 
 def test_a_law_that_outputs_w2_bypasses_the_filter_and_the_mixer(law_file):

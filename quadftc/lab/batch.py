@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from companion.controller import Controller
-from companion.law_kernels import control_kernel, generated_module, sources_hash
+from companion.law_kernels import compile_law_parts, control_kernel, generated_module, sources_hash
 from companion.reference import mode_code
 from quadftc.lab.scenario import Scenario
 from quadftc.lab.verdict import N_ACC, new_accumulator
@@ -101,6 +101,7 @@ def batch_kernel(spec: str) -> Any:
 
     law = get_law(spec)
     control_kernel(spec)
+    compile_law_parts(law)
     digest = sources_hash(law.step, law.allocate, text=BATCH_TEMPLATE + spec)
     return generated_module("batch", spec, BATCH_TEMPLATE.replace("{spec!r}", repr(spec)), digest).fly_batch
 

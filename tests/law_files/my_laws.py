@@ -40,6 +40,14 @@ def step(t, x, ref, prm, p, dt, esc, w2, st, u, att):
     st[0] += 1.0
 
 
+@kernel
+def allocating_step(t, x, ref, prm, p, dt, esc, w2, st, u, att):
+    """:func:`step` through an array it allocates each period, as a law's author may well write it."""
+    v = np.empty(4)
+    step(t, x, ref, prm, p, dt, esc, w2, st, v, att)
+    u[:] = v
+
+
 class PyPd:
     """The same law as a plain Python class."""
 
@@ -110,3 +118,4 @@ class Hover:
 
 
 COMPILED = Law(name="compiled-pd", gains=Gains, n_state=1, step=step, pack=pack)
+ALLOCATING = Law(name="allocating-pd", gains=Gains, n_state=1, step=allocating_step, pack=pack)
