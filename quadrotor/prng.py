@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import math
 
-from quadrotor.jit import borrowing_kernel
+from quadrotor.jit import inline_kernel
 
 
-@borrowing_kernel
+@inline_kernel
 def _mul32(x: int, c: int) -> int:
     """(x * c) mod 2**32 for x, c < 2**32, without an intermediate above 2**49."""
     lo = x * (c & 0xFFFF)
@@ -26,7 +26,7 @@ def _mul32(x: int, c: int) -> int:
     return (lo + hi) & 0xFFFFFFFF
 
 
-@borrowing_kernel
+@inline_kernel
 def lowbias32(x: int) -> int:
     x = x & 0xFFFFFFFF
     x ^= x >> 16
@@ -37,7 +37,7 @@ def lowbias32(x: int) -> int:
     return x
 
 
-@borrowing_kernel
+@inline_kernel
 def hash_u32(seed: int, stream: int, counter: int) -> int:
     """A 32-bit hash of the three non-negative integers (counter up to 2**53). The high words of seed and counter
     are hashed in only when non-zero: three rounds, not five, for the usual small seeds and counters."""
@@ -53,7 +53,7 @@ def hash_u32(seed: int, stream: int, counter: int) -> int:
     return h
 
 
-@borrowing_kernel
+@inline_kernel
 def uniform(seed: float, stream: int, counter: int) -> float:
     """A uniform draw in (0, 1). ``seed`` is a float holding a whole number (the kernels' vectors are float64)."""
     return (hash_u32(int(seed), stream, counter) + 0.5) * (1.0 / 4294967296.0)
@@ -71,7 +71,7 @@ _D = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00, 3.754
 _P_LOW = 0.02425
 
 
-@borrowing_kernel
+@inline_kernel
 def inverse_normal_cdf(p: float) -> float:
     """x with Phi(x) = p, for p in (0, 1)."""
     if _P_LOW <= p <= 1.0 - _P_LOW:
@@ -88,14 +88,14 @@ def inverse_normal_cdf(p: float) -> float:
                    / ((((_D[0] * q + _D[1]) * q + _D[2]) * q + _D[3]) * q + 1.0))
 
 
-@borrowing_kernel
+@inline_kernel
 def normal_pair(seed: float, stream: int, counter: int) -> tuple[float, float]:
     """Two independent standard normal draws (sub-streams 2 stream and 2 stream + 1)."""
     return (inverse_normal_cdf(uniform(seed, 2 * stream, counter)),
             inverse_normal_cdf(uniform(seed, 2 * stream + 1, counter)))
 
 
-@borrowing_kernel
+@inline_kernel
 def normal(seed: float, stream: int, counter: int) -> float:
     """One standard normal draw (the first of :func:`normal_pair`)."""
     return inverse_normal_cdf(uniform(seed, 2 * stream, counter))

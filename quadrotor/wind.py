@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadrotor.jit import borrowing_kernel
+from quadrotor.jit import borrowing_kernel, inline_kernel
 from quadrotor.prng import normal_pair
 
 FT = 0.3048  # m
@@ -204,7 +204,7 @@ class Wind:
         return d
 
 
-@borrowing_kernel
+@inline_kernel
 def _second_order_step(wp: np.ndarray, at: int, ws: np.ndarray, j: int, n1: float, n2: float) -> float:
     x1 = ws[j]
     x2 = ws[j + 1]
@@ -214,7 +214,7 @@ def _second_order_step(wp: np.ndarray, at: int, ws: np.ndarray, j: int, n1: floa
     return wp[at + 5] * ws[j] + wp[at + 6] * ws[j + 1]
 
 
-@borrowing_kernel
+@inline_kernel
 def _second_order_start(wp: np.ndarray, at: int, ws: np.ndarray, j: int, n1: float, n2: float) -> float:
     ws[j] = wp[at + 7] * n1
     ws[j + 1] = wp[at + 8] * n1 + wp[at + 9] * n2
