@@ -13,10 +13,9 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
+from dask_client import connect
 from quadftc.lab.campaign.run import run_campaign
 from quadftc.lab.campaign.spec import parse_spec
-
-distributed = pytest.importorskip("distributed")
 
 SPEC = {"base": {"reference": "step", "duration": 12}, "laws": ["cismc", "aftc"],
         "axes": {"gamma": {"from": 0.0, "to": 0.5, "step": 0.1}, "motor": [1, 2], "fault_time": [1, 2, 3]}}
@@ -48,14 +47,7 @@ def cluster(tmp_path):
         start(name, "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard", "--name", name, env=env)
     client = None
     try:
-        deadline = time.monotonic() + 60
-        while client is None:
-            try:
-                client = distributed.Client(address, timeout="5s", set_as_default=False)
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise
-        client.wait_for_workers(2, timeout=60)
+        client = connect(address, 60, workers=2)
         yield address, client, procs
     finally:
         if client is not None:
@@ -125,16 +117,7 @@ def test_workers_running_another_quadftc_are_refused_before_any_flight(tmp_path)
                            {**os.environ, "PYTHONPATH": str(other)})):
             out = open(logs / f"{args[0]}.log", "w")  # noqa: SIM115 - closed with the process below
             procs.append((subprocess.Popen([DASK, *args], stdout=out, stderr=subprocess.STDOUT, env=env), out))
-        deadline = time.monotonic() + 60
-        client = None
-        while client is None:
-            try:
-                client = distributed.Client(address, timeout="5s", set_as_default=False)
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise
-        client.wait_for_workers(1, timeout=60)
-        client.close(timeout=5)
+        connect(address, 60, workers=1).close(timeout=5)
         spec = tmp_path / "spec.yaml"
         spec.write_text(yaml.safe_dump(SPEC, sort_keys=False))
         r = subprocess.run([sys.executable, "-m", "quadftc", "campaign", str(spec), "--out", str(tmp_path / "out"),

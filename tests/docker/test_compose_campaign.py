@@ -8,18 +8,17 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 import uuid
 from pathlib import Path
 
+import pyarrow.parquet as pq
 import pytest
 import yaml
 from docker_harness import COMPOSE_FILE, REPO, compose_command, docker, free_loopback_port, run
 
-pytestmark = pytest.mark.docker
+from dask_client import connect
 
-pq = pytest.importorskip("pyarrow.parquet")
-distributed = pytest.importorskip("distributed")
+pytestmark = pytest.mark.docker
 
 # 2 laws x 3 gammas x 2 motors x 2 onsets = 24 flights of 12 s, in chunks of 3: 8 tasks for two workers.
 SPEC = {"base": {"reference": "step", "duration": 12}, "laws": ["cismc", "aftc"],
@@ -51,15 +50,7 @@ def test_campaign_profile_scheduler_and_two_workers_give_the_local_rows(docker_i
     try:
         compose("up", "-d", "--no-build", "--scale", "worker=2", "scheduler", "worker", timeout=UP_TIMEOUT_S)
         address = f"tcp://127.0.0.1:{port}"
-        deadline = time.monotonic() + UP_TIMEOUT_S
-        while client is None:
-            try:
-                client = distributed.Client(address, timeout="5s", set_as_default=False)
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.5)
-        client.wait_for_workers(2, timeout=UP_TIMEOUT_S)
+        client = connect(address, UP_TIMEOUT_S, workers=2)
         workers = client.scheduler_info()["workers"]
         assert len(workers) == 2 and len({w["host"] for w in workers.values()}) == 2, workers  # two containers
         assert set(client.run(lambda: os.environ.get("NUMBA_NUM_THREADS")).values()) == {"1"}
