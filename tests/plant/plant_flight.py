@@ -107,11 +107,15 @@ def fly_targets(comp: Peer, periods: int, period_us: int = 4000,
     out: list[tuple[StateTriple, Any]] = []
     expected = None
     z_ref = None
+    last: tuple[int, float] | None = None
     deadline = time.monotonic() + 60.0
     while len(out) < periods:
         assert time.monotonic() < deadline, f"{len(out)} of {periods} periods flown in 60 s"
         st = next_state(comp)
         if expected is not None and st.hsq.time_usec != expected:
+            if last is not None and st.hsq.time_usec == last[0]:
+                answer(comp, *last)  # as fly(): a resent state's answer did not arrive in time; without this the
+                # plant resends the state and the peer waits for the next one until the deadline (seen under load)
             if stop is not None and stop(st):
                 break
             continue
@@ -121,7 +125,8 @@ def fly_targets(comp: Peer, periods: int, period_us: int = 4000,
         if tgt is not None:
             z_ref = -tgt.z
         out.append((st, tgt))
-        answer(comp, st.hsq.time_usec, altitude_control(-st.lpn.z, -st.lpn.vz, 2.0 if z_ref is None else z_ref))
+        last = (st.hsq.time_usec, altitude_control(-st.lpn.z, -st.lpn.vz, 2.0 if z_ref is None else z_ref))
+        answer(comp, *last)
         expected = st.hsq.time_usec + period_us
         if stop is not None and stop(st):
             break
