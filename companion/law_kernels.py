@@ -20,6 +20,7 @@ import os
 import re
 import sys
 import tempfile
+import typing
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -200,13 +201,22 @@ def compile_law_parts(law: Any) -> None:
     Inlined kernels (the built-ins') need nothing: they become part of the loop."""
     if not JIT_ENABLED:
         return
+    from companion.law import step_signature
+
+    for fn, documented in ((law.step, step_signature), (law.allocate, no_allocation)):
+        if fn is not None and hasattr(fn, "compile") and fn.targetoptions.get("inline", "never") == "never":
+            fn.compile(_numba_arguments(documented))
+
+
+def _numba_arguments(documented: Any) -> tuple[Any, ...]:
+    """numba's argument types for a call of the form ``documented`` annotates (floats, and the contiguous 1-D float
+    arrays and their slices the framework passes), so that the signature has one home."""
     from numba import types
 
-    arr = types.float64[::1]
-    for fn, sig in ((law.step, (types.float64, arr, arr, arr, arr, types.float64, arr, arr, arr, arr, arr)),
-                    (law.allocate, (arr, arr, arr, arr))):
-        if fn is not None and hasattr(fn, "compile") and fn.targetoptions.get("inline", "never") == "never":
-            fn.compile(sig)
+    hints = typing.get_type_hints(getattr(documented, "py_func", documented))
+    hints.pop("return", None)
+    kinds = {float: types.float64, np.ndarray: types.float64[::1]}
+    return tuple(kinds[h] for h in hints.values())
 
 
 @functools.cache
