@@ -52,6 +52,7 @@ from companion.record import FlightRecord
 from companion.session import Do, Effect, Event, Session
 from companion.state_input import STATE_MESSAGES, MeasuredState, StateAssembler
 from companion.stats import LoopStats
+from companion.task_stop import cancel_until_done
 from companion.telemetry import telemetry_sample
 from companion.vehicle_events import VehicleEvents
 from mavframe import param_value as param_wire
@@ -156,12 +157,7 @@ class Companion:
                         workers.append(tg.create_task(self._telemetry_loop()))
                     await self.stop_event.wait()
                     await self._shutdown()
-                    for t in workers:
-                        t.cancel()
-                    spawned = list(self._tasks)
-                    for t in spawned:
-                        t.cancel()
-                    await asyncio.gather(*spawned, return_exceptions=True)
+                    await cancel_until_done([*workers, *self._tasks])
         finally:
             for sig in (signal.SIGTERM, signal.SIGINT):
                 with contextlib.suppress(NotImplementedError, RuntimeError):
