@@ -172,6 +172,21 @@ def _severity(fault: np.ndarray, at: int, t_us: float) -> float:
 
 
 @inline_kernel
+def limits_steady(fault: np.ndarray, t_first_us: float, t_last_us: float) -> bool:
+    """Whether :func:`apply_motor_limits` gives the same values at every time from ``t_first_us`` to
+    ``t_last_us`` (the substeps of one control period) for the same commands: each fault's severity is the same at
+    both ends (it only grows, so it is the same in between), and no fault is intermittent (its slots switch)."""
+    for f in range(MAX_FAULTS):
+        at = f * F_STRIDE
+        kind = int(fault[at + F_KIND])
+        if kind == KIND_NONE:
+            continue
+        if kind == KIND_INTERMITTENT or _severity(fault, at, t_first_us) != _severity(fault, at, t_last_us):
+            return False
+    return True
+
+
+@inline_kernel
 def apply_motor_limits(w2_cmd: np.ndarray, t_us: float, fault: np.ndarray, w2_max: float,
                        w2_out: np.ndarray, cap_out: np.ndarray) -> None:
     """The squared speeds the motors are driven to: clipped to [0, cap], cap = w2_max or the faults' limit."""

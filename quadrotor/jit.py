@@ -93,6 +93,21 @@ def borrowing_kernel(fn: F) -> F:
     return _numba.njit(cache=True, fastmath=False, nogil=True, _nrt=False)(fn)  # type: ignore[no-any-return]
 
 
+def vector_kernel(fn: F) -> F:
+    """Like :func:`borrowing_kernel`, with numpy's error model (``error_model="numpy"``): for the kernels whose
+    loops over the vehicles of a block the compiler must vectorise (quadrotor.physics.advance_block).
+
+    Under Python's error model every float division checks its divisor for zero to raise ZeroDivisionError; that
+    check is an exit from the loop, and LLVM does not vectorise a loop with one (its remark: "Early exit loop").
+    Without it the division is the same IEEE division, so the bits are those of every other path; the divisors
+    there (the vehicle's mass, the substep) are validated positive before any flight.
+    """
+    if _numba is None:
+        return fn
+    return _numba.njit(cache=True, fastmath=False, nogil=True, _nrt=False,  # type: ignore[no-any-return]
+                       error_model="numpy")(fn)
+
+
 def inline_kernel(fn: F) -> F:
     """Like :func:`kernel`, and inlined into every compiled caller at numba's IR level (``inline="always"``): for
     the small steps the framework calls once a control period through a seam (companion.law_kernels), so that the

@@ -6,12 +6,11 @@ Euler angles ZYX of the body FLU frame). Input u = [F, tau_phi, tau_theta, tau_p
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from quadrotor.airframe import Airframe
 from quadrotor.jit import inline_kernel
+from quadrotor.trig import sin_cos
 
 PHI, DPHI, THETA, DTHETA, PSI, DPSI, X, DX, Y, DY, Z, DZ = range(12)
 N_STATE = 12
@@ -61,39 +60,49 @@ def rotational_drag(rate: float, drag_abs: float) -> float:
 
 
 @inline_kernel
-def derivatives(x: np.ndarray, u: np.ndarray, omega_r: float, p: np.ndarray, air: np.ndarray,
-                out: np.ndarray) -> None:
-    """Eq. (3) (equivalently Eq. 1): write dX/dt for one vehicle into ``out``.
+def derivatives_at(x: np.ndarray, xo: int, u: np.ndarray, uo: int, omega_r: float, p: np.ndarray, po: int,
+                   air: np.ndarray, ao: int, out: np.ndarray, oo: int, w: int) -> None:
+    """Eq. (3) (equivalently Eq. 1): write dX/dt into ``out`` for one vehicle of flat arrays that may hold ``w``
+    vehicles side by side (structure of arrays): its element j of ``x`` is ``x[xo + j * w]``, and so for ``u``,
+    ``p``, ``air`` and ``out`` with their own offsets. Offsets 0 and w = 1 are one vehicle's own arrays
+    (:func:`derivatives`); the batch calls it in a loop over the lanes of a block, which the compiler vectorises
+    (quadrotor.physics.advance_block), and each lane gets the bits one vehicle would.
 
     ``omega_r`` is Omega_r = w1 - w2 + w3 - w4 (rotor speeds, the paper's units), the gyroscopic term. ``air`` is
     the wind's ENU velocity (quadrotor.wind): the translational drag acts on the velocity relative to the air, so
-    zero wind is Eq. (1) exactly (x' - 0.0 is x', bit for bit).
+    zero wind is Eq. (1) exactly (x' - 0.0 is x', bit for bit). The sines and cosines are quadrotor.trig's.
     """
-    dphi = x[1]
-    dtheta = x[3]
-    dpsi = x[5]
-    drag_abs = p[P_DRAG_ABS]
-    out[0] = dphi
-    out[1] = (p[P_H1] * dtheta * dpsi - p[P_JR_IX] * omega_r * dtheta
-              + p[P_H3] * rotational_drag(dphi, drag_abs) + p[P_HB1] * u[1])
-    out[2] = dtheta
-    out[3] = (p[P_H4] * dphi * dpsi + p[P_JR_IY] * omega_r * dphi
-              + p[P_H6] * rotational_drag(dtheta, drag_abs) + p[P_HB2] * u[2])
-    out[4] = dpsi
-    out[5] = p[P_H7] * dphi * dtheta + p[P_H8] * rotational_drag(dpsi, drag_abs) + p[P_HB3] * u[3]
-    cphi = math.cos(x[0])
-    sphi = math.sin(x[0])
-    cth = math.cos(x[2])
-    sth = math.sin(x[2])
-    cpsi = math.cos(x[4])
-    spsi = math.sin(x[4])
-    f_m = u[0] / p[P_M]
-    out[6] = x[7]
-    out[7] = p[P_H9] * (x[7] - air[0]) + (cphi * sth * cpsi + sphi * spsi) * f_m
-    out[8] = x[9]
-    out[9] = p[P_H10] * (x[9] - air[1]) + (cphi * sth * spsi - sphi * cpsi) * f_m
-    out[10] = x[11]
-    out[11] = p[P_H11] * (x[11] - air[2]) - p[P_G] + cphi * cth * f_m
+    dphi = x[xo + 1 * w]
+    dtheta = x[xo + 3 * w]
+    dpsi = x[xo + 5 * w]
+    drag_abs = p[po + P_DRAG_ABS * w]
+    out[oo] = dphi
+    out[oo + 1 * w] = (p[po + P_H1 * w] * dtheta * dpsi - p[po + P_JR_IX * w] * omega_r * dtheta
+                       + p[po + P_H3 * w] * rotational_drag(dphi, drag_abs) + p[po + P_HB1 * w] * u[uo + 1 * w])
+    out[oo + 2 * w] = dtheta
+    out[oo + 3 * w] = (p[po + P_H4 * w] * dphi * dpsi + p[po + P_JR_IY * w] * omega_r * dphi
+                       + p[po + P_H6 * w] * rotational_drag(dtheta, drag_abs) + p[po + P_HB2 * w] * u[uo + 2 * w])
+    out[oo + 4 * w] = dpsi
+    out[oo + 5 * w] = (p[po + P_H7 * w] * dphi * dtheta + p[po + P_H8 * w] * rotational_drag(dpsi, drag_abs)
+                       + p[po + P_HB3 * w] * u[uo + 3 * w])
+    sphi, cphi = sin_cos(x[xo])
+    sth, cth = sin_cos(x[xo + 2 * w])
+    spsi, cpsi = sin_cos(x[xo + 4 * w])
+    f_m = u[uo] / p[po + P_M * w]
+    out[oo + 6 * w] = x[xo + 7 * w]
+    out[oo + 7 * w] = (p[po + P_H9 * w] * (x[xo + 7 * w] - air[ao]) + (cphi * sth * cpsi + sphi * spsi) * f_m)
+    out[oo + 8 * w] = x[xo + 9 * w]
+    out[oo + 9 * w] = (p[po + P_H10 * w] * (x[xo + 9 * w] - air[ao + 1 * w])
+                       + (cphi * sth * spsi - sphi * cpsi) * f_m)
+    out[oo + 10 * w] = x[xo + 11 * w]
+    out[oo + 11 * w] = p[po + P_H11 * w] * (x[xo + 11 * w] - air[ao + 2 * w]) - p[po + P_G * w] + cphi * cth * f_m
+
+
+@inline_kernel
+def derivatives(x: np.ndarray, u: np.ndarray, omega_r: float, p: np.ndarray, air: np.ndarray,
+                out: np.ndarray) -> None:
+    """Eq. (3) for one vehicle: :func:`derivatives_at` on its own arrays."""
+    derivatives_at(x, 0, u, 0, omega_r, p, 0, air, 0, out, 0, 1)
 
 
 def derivatives_of(x: np.ndarray, u: np.ndarray, omega_r: float, af: Airframe,

@@ -16,10 +16,10 @@ import numpy as np
 from quadrotor.airframe import Airframe
 from quadrotor.crash import CRASH_REASONS, CrashCriteria, physical_crash
 from quadrotor.estimate import N_ESTIMATE, N_ESTIMATE_STATE, estimate_into
-from quadrotor.fault import Fault, apply_motor_limits, fault_vector
-from quadrotor.jit import borrowing_kernel, inline_kernel, kernel
+from quadrotor.fault import Fault, apply_motor_limits, fault_vector, limits_steady
+from quadrotor.jit import borrowing_kernel, inline_kernel, kernel, vector_kernel
 from quadrotor.mixer import apply4, mixer_matrix, rotor_imbalance
-from quadrotor.model import N_STATE, derivatives, model_params
+from quadrotor.model import N_PARAMS, N_STATE, derivatives_at, model_params
 from quadrotor.motors import MP_ON, N_MOTOR, motor_lag
 from quadrotor.wind import N_WIND, N_WIND_STATE, wind_step
 from quadrotor.world import (
@@ -78,22 +78,103 @@ class Timing:
         return self.period_us * 1e-6
 
 
+# The vehicles a block integrates side by side (:func:`advance_block`). A compile-time constant on purpose: with it
+# every index of a block is a constant row offset plus the lane, so the compiler needs no run-time alias checks
+# between the rows and vectorises the loop over the lanes (four lanes a 256-bit instruction here); with a run-time
+# width it gave up ("too many memory checks"). Eight: two vector instructions a lane loop, little padding.
+BLOCK = 16
+# Scratch of one vehicle (its ``k``, (6, N_STATE)): RK4's four slopes and the stage point, then the motors' values.
+K_RK4 = 5 * N_STATE
+K_U, K_TARGET, K_OMEGA_R = K_RK4, K_RK4 + 4, K_RK4 + 8
+# Rows of a block's structure of arrays (each row BLOCK wide): the state, the inputs, the air, Omega_r, the model
+# parameters (quadrotor.model's layout), RK4's scratch, the ground's hold point. One array on purpose: the compiler
+# then sees every access as one object at constant distances and needs no run-time alias check.
+B_U = N_STATE
+B_AIR = B_U + 4
+B_OMR = B_AIR + 3
+B_P = B_OMR + 1
+B_K = B_P + N_PARAMS
+B_GROUND = B_K + K_RK4
+N_BLOCK_ROWS = B_GROUND + 3
+
+
 @inline_kernel
-def _rk4_substep(x: np.ndarray, u: np.ndarray, omega_r: float, p: np.ndarray, air: np.ndarray, h: float,
-                 k: np.ndarray) -> None:
-    n = x.shape[0]
-    derivatives(x, u, omega_r, p, air, k[0])
-    for j in range(n):
-        k[4, j] = x[j] + 0.5 * h * k[0, j]
-    derivatives(k[4], u, omega_r, p, air, k[1])
-    for j in range(n):
-        k[4, j] = x[j] + 0.5 * h * k[1, j]
-    derivatives(k[4], u, omega_r, p, air, k[2])
-    for j in range(n):
-        k[4, j] = x[j] + h * k[2, j]
-    derivatives(k[4], u, omega_r, p, air, k[3])
-    for j in range(n):
-        x[j] = x[j] + (h / 6.0) * (k[0, j] + 2.0 * k[1, j] + 2.0 * k[2, j] + k[3, j])
+def rk4_lanes(x: np.ndarray, xo: int, u: np.ndarray, uo: int, omega_r: np.ndarray, ro: int, p: np.ndarray, po: int,
+              air: np.ndarray, ao: int, k: np.ndarray, ko: int, h: float, w: int) -> None:
+    """One classic RK4 step of Eq. (3) with u held, for ``w`` vehicles side by side (structure of arrays with
+    offsets, as :func:`quadrotor.model.derivatives_at`; lane b's Omega_r is ``omega_r[ro + b]``, and ``k`` holds
+    the four slopes and the stage point, 5 * N_STATE * w from ``ko``). Each stage is a loop over the lanes,
+    innermost, and each update of the stage point one loop over all N_STATE * w elements (as two nested loops the
+    compiler unrolled the lanes and gathered across the rows instead); the compiler vectorises both. w = 1 is one
+    vehicle."""
+    n = N_STATE
+    kn = n * w
+    k1, k2, k3, k4, ks = ko, ko + kn, ko + 2 * kn, ko + 3 * kn, ko + 4 * kn
+    for b in range(w):
+        derivatives_at(x, xo + b, u, uo + b, omega_r[ro + b], p, po + b, air, ao + b, k, k1 + b, w)
+    for i in range(kn):
+        k[ks + i] = x[xo + i] + 0.5 * h * k[k1 + i]
+    for b in range(w):
+        derivatives_at(k, ks + b, u, uo + b, omega_r[ro + b], p, po + b, air, ao + b, k, k2 + b, w)
+    for i in range(kn):
+        k[ks + i] = x[xo + i] + 0.5 * h * k[k2 + i]
+    for b in range(w):
+        derivatives_at(k, ks + b, u, uo + b, omega_r[ro + b], p, po + b, air, ao + b, k, k3 + b, w)
+    for i in range(kn):
+        k[ks + i] = x[xo + i] + h * k[k3 + i]
+    for b in range(w):
+        derivatives_at(k, ks + b, u, uo + b, omega_r[ro + b], p, po + b, air, ao + b, k, k4 + b, w)
+    for i in range(kn):
+        x[xo + i] = x[xo + i] + (h / 6.0) * (k[k1 + i] + 2.0 * k[k2 + i] + 2.0 * k[k3 + i] + k[k4 + i])
+
+
+@inline_kernel
+def motors_substep(w2_cmd: np.ndarray, t_us: float, fault: np.ndarray, w2_max: float, mp: np.ndarray,
+                   omega: np.ndarray, target: np.ndarray, w2_applied: np.ndarray, w2_cap: np.ndarray,
+                   mix: np.ndarray, u: np.ndarray) -> float:
+    """One substep of the motors: the limits and faults, the rotor lag if the world has one, the mixer (Eq. 2)
+    into ``u``; returns Omega_r. The motors are re-evaluated each substep (the faults may ramp or switch, the rotors
+    lag); with neither, every substep of a period gives the period's first values again."""
+    if mp[MP_ON] != 0.0:
+        apply_motor_limits(w2_cmd, t_us, fault, w2_max, target, w2_cap)
+        motor_lag(mp, target, omega, w2_applied)
+    else:
+        apply_motor_limits(w2_cmd, t_us, fault, w2_max, w2_applied, w2_cap)
+    apply4(mix, w2_applied, u)
+    return rotor_imbalance(w2_applied)
+
+
+@inline_kernel
+def motors_steady(mp: np.ndarray, fault: np.ndarray, t0_us: float, sub_us: float, n_sub: int) -> bool:
+    """Whether :func:`motors_substep` gives the same values at every substep of the period from ``t0_us``: the
+    rotors do not lag and the faults hold still (quadrotor.fault.limits_steady). Then the first substep's values
+    serve them all, the same bits at a quarter of the work."""
+    return mp[MP_ON] == 0.0 and limits_steady(fault, t0_us, t0_us + (n_sub - 1) * sub_us)
+
+
+@inline_kernel
+def ground_rules_at(x: np.ndarray, lane: int, width: int, x0: float, y0: float, psi0: float) -> float:
+    """Before take-off (readings #15), after a substep that started at (x0, y0, psi0): the ground holds the
+    vehicle. Returns 1.0 once it has taken off (first z > TAKEOFF_HEIGHT_M), else 0.0."""
+    w = width
+    b = lane
+    z = x[10 * w + b]
+    if z > TAKEOFF_HEIGHT_M:
+        return 1.0
+    if z <= 0.0:
+        for j in range(N_STATE):
+            x[j * w + b] = 0.0
+        x[6 * w + b] = x0
+        x[8 * w + b] = y0
+        x[4 * w + b] = psi0
+    elif z <= GROUND_CONTACT_M:
+        x[6 * w + b] = x0
+        x[8 * w + b] = y0
+        x[4 * w + b] = psi0
+        x[7 * w + b] = 0.0
+        x[9 * w + b] = 0.0
+        x[5 * w + b] = 0.0
+    return 0.0
 
 
 @borrowing_kernel
@@ -115,41 +196,106 @@ def advance_world(x: np.ndarray, w2_cmd: np.ndarray, t0_us: float, period_us: fl
     air = wst[WS_AIR:WS_AIR + 3]
     wind_step(wv[WV_WIND:WV_WIND + N_WIND], wv[WV_SEED], step, t0_us, wst[WS_WIND:WS_WIND + N_WIND_STATE], air)
     mp = wv[WV_MOTOR:WV_MOTOR + N_MOTOR]
-    lagged = mp[MP_ON] != 0.0
-    target = k[5, 4:8]
+    kf = k.reshape(k.size)
+    u = kf[K_U:K_U + 4]
+    target = kf[K_TARGET:K_TARGET + 4]
+    omega_r = kf[K_OMEGA_R:K_OMEGA_R + 1]
     omega = wst[WS_OMEGA:WS_OMEGA + 4]
     sub_us = period_us / n_sub
     h = sub_us * 1e-6
-    u = k[5, 0:4]
-    omega_r = 0.0
+    steady = motors_steady(mp, fault, t0_us, sub_us, n_sub)
     for s in range(n_sub):
         t_us = t0_us + s * sub_us
-        # The motors are re-evaluated each substep (the faults may ramp or switch, the rotors lag); with neither,
-        # every substep of a period gives the period's first values again.
-        if lagged:
-            apply_motor_limits(w2_cmd, t_us, fault, w2_max, target, w2_cap)
-            motor_lag(mp, target, omega, w2_applied)
-        else:
-            apply_motor_limits(w2_cmd, t_us, fault, w2_max, w2_applied, w2_cap)
-        apply4(mix, w2_applied, u)
-        omega_r = rotor_imbalance(w2_applied)
+        if s == 0 or not steady:
+            omega_r[0] = motors_substep(w2_cmd, t_us, fault, w2_max, mp, omega, target, w2_applied, w2_cap, mix, u)
         if status[S_TAKEN_OFF] == 0.0:
             x0, y0, psi0 = x[6], x[8], x[4]
-        _rk4_substep(x, u, omega_r, p, air, h, k)
+        rk4_lanes(x, 0, kf, K_U, kf, K_OMEGA_R, p, 0, air, 0, kf, 0, h, 1)
         if status[S_TAKEN_OFF] == 0.0:
-            if x[10] > TAKEOFF_HEIGHT_M:
-                status[S_TAKEN_OFF] = 1.0
-            elif x[10] <= 0.0:
-                for j in range(N_STATE):
-                    x[j] = 0.0
-                x[6], x[8], x[4] = x0, y0, psi0
-            elif x[10] <= GROUND_CONTACT_M:
-                x[6], x[8], x[4] = x0, y0, psi0
-                x[7] = x[9] = x[5] = 0.0
+            status[S_TAKEN_OFF] = ground_rules_at(x, 0, 1, x0, y0, psi0)
     code = physical_crash(x, status[S_TAKEN_OFF], crit)
     if code != 0:
         status[S_CRASH] = code
         status[S_CRASH_US] = t0_us + period_us
+
+
+@vector_kernel
+def advance_block(xs: np.ndarray, active: np.ndarray, w2_cmd: np.ndarray, t0_us: float, period_us: float,
+                  n_sub: int, mix: np.ndarray, w2_max: np.ndarray, fault: np.ndarray, crit: np.ndarray,
+                  status: np.ndarray, w2_applied: np.ndarray, w2_cap: np.ndarray, k: np.ndarray, wv: np.ndarray,
+                  wst: np.ndarray, blk: np.ndarray, steady: np.ndarray) -> None:
+    """:func:`advance_world` for the BLOCK vehicles of a block at once, each lane with its own motors, faults,
+    world and plant, and the same bits as :func:`advance_world` gives each of them alone.
+
+    Per vehicle (rows of the 2-D arguments: ``xs`` (BLOCK, 12), ``w2_cmd``, ``mix`` (BLOCK, 4, 4), ``fault``,
+    ``status``, ``k``, ``wv``, ``wst``...) the wind, the motors and the ground, as one vehicle has them; the RK4
+    of all lanes together on the block's structure of arrays ``blk`` (N_BLOCK_ROWS rows of BLOCK: the caller fills
+    the state and model-parameter rows), where the compiler vectorises it. Every access to ``blk`` is a constant
+    row plus the lane, never a view: numba clamps a slice's bounds at run time, and the compiler, no longer able
+    to tell the rows apart, would not vectorise. Lanes whose ``active`` is 0 (flown to their end, or padding) are
+    left alone; their columns are integrated on, unread. ``xs`` receives each active lane's state at the end of
+    the period; ``steady`` (BLOCK) is scratch.
+    """
+    n = N_STATE
+    w = BLOCK
+    step = int(t0_us) // int(period_us)
+    sub_us = period_us / n_sub
+    h = sub_us * 1e-6
+    for b in range(w):
+        if active[b] == 0.0 or status[b, S_CRASH] != 0.0:
+            continue
+        ws = wst[b]
+        air = ws[WS_AIR:WS_AIR + 3]
+        wind_step(wv[b, WV_WIND:WV_WIND + N_WIND], wv[b, WV_SEED], step, t0_us, ws[WS_WIND:WS_WIND + N_WIND_STATE],
+                  air)
+        for j in range(3):
+            blk[(B_AIR + j) * w + b] = air[j]
+    for b in range(w):
+        steady[b] = motors_steady(wv[b, WV_MOTOR:WV_MOTOR + N_MOTOR], fault[b], t0_us, sub_us, n_sub)
+    for s in range(n_sub):
+        t_us = t0_us + s * sub_us
+        for b in range(w):
+            if active[b] == 0.0 or status[b, S_CRASH] != 0.0 or (s > 0 and steady[b]):
+                continue
+            kb = k[b]
+            u = kb[K_U:K_U + 4]
+            blk[B_OMR * w + b] = motors_substep(w2_cmd[b], t_us, fault[b], w2_max[b],
+                                                wv[b, WV_MOTOR:WV_MOTOR + N_MOTOR], wst[b, WS_OMEGA:WS_OMEGA + 4],
+                                                kb[K_TARGET:K_TARGET + 4], w2_applied[b], w2_cap[b], mix[b], u)
+            for j in range(4):
+                blk[(B_U + j) * w + b] = u[j]
+        for b in range(w):
+            if active[b] != 0.0 and status[b, S_CRASH] == 0.0 and status[b, S_TAKEN_OFF] == 0.0:
+                blk[B_GROUND * w + b] = blk[6 * w + b]
+                blk[(B_GROUND + 1) * w + b] = blk[8 * w + b]
+                blk[(B_GROUND + 2) * w + b] = blk[4 * w + b]
+        rk4_lanes(blk, 0, blk, B_U * w, blk, B_OMR * w, blk, B_P * w, blk, B_AIR * w, blk, B_K * w, h, w)
+        for b in range(w):
+            if active[b] == 0.0 or status[b, S_CRASH] != 0.0:
+                continue
+            if status[b, S_TAKEN_OFF] == 0.0:
+                status[b, S_TAKEN_OFF] = ground_rules_at(blk, b, w, blk[B_GROUND * w + b],
+                                                         blk[(B_GROUND + 1) * w + b], blk[(B_GROUND + 2) * w + b])
+    for b in range(w):
+        if active[b] == 0.0 or status[b, S_CRASH] != 0.0:
+            continue
+        x = xs[b]
+        for j in range(n):
+            x[j] = blk[j * w + b]
+        code = physical_crash(x, status[b, S_TAKEN_OFF], crit)
+        if code != 0:
+            status[b, S_CRASH] = code
+            status[b, S_CRASH_US] = t0_us + period_us
+
+
+
+@inline_kernel
+def block_lane_reset(blk: np.ndarray, lane: int) -> None:
+    """A lane that has flown to its end: its state, inputs and air back to zero (its model parameters kept), so the
+    vector lanes it still occupies integrate a harmless free fall from the origin (no overflow, no NaN) until the
+    block ends."""
+    for r in range(B_P):
+        blk[r * BLOCK + lane] = 0.0
 
 
 @kernel

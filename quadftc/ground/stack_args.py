@@ -4,6 +4,7 @@ companion knows the nominal airframe), and a free loopback port to give them."""
 
 from __future__ import annotations
 
+import random
 import socket
 from pathlib import Path
 
@@ -11,8 +12,31 @@ from quadftc.lab.scenario import Scenario
 from quadrotor.world_flags import world_argv
 
 
+def _ephemeral_range() -> tuple[int, int]:
+    try:
+        lo, hi = (int(v) for v in Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split())
+        return lo, hi
+    except (OSError, ValueError):
+        return 32768, 60999  # Linux's default
+
+
 def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+    """A loopback UDP port free now, for the companion to listen on, chosen below the kernel's ephemeral range.
+
+    A port from bind(0) is itself ephemeral: released, it can be handed to any socket that sends before binding
+    (the plant's own ``udpout`` links start that way), and a run once lost its companion to "Address already in
+    use". The kernel never hands out a port below the range by itself."""
+    lo, _ = _ephemeral_range()
+    rng = random.Random()
+    for _ in range(200):
+        port = rng.randrange(max(1024, lo - 12000), lo)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # the low ports are all taken: the kernel's choice
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
 

@@ -34,8 +34,8 @@ from quadftc.lab.verdict import A_CRASH, verdict_end, verdict_row
 from quadrotor.esc import esc_sample_into
 from quadrotor.estimate import N_ESTIMATE, N_ESTIMATE_STATE, estimate_into
 from quadrotor.jit import borrowing_kernel, parallel_kernel, prange
-from quadrotor.model import N_STATE
-from quadrotor.physics import S_CRASH, advance_world
+from quadrotor.model import N_PARAMS, N_STATE
+from quadrotor.physics import B_P, BLOCK, N_BLOCK_ROWS, S_CRASH, advance_block, block_lane_reset
 from quadrotor.wire import measure_standard_into, motor_command_scaled_into
 from quadrotor.world import N_WORLD_STATE, WS_EST, WV_EST, WV_SEED
 
@@ -43,54 +43,102 @@ control = control_kernel({spec!r})
 
 
 @borrowing_kernel
-def fly_vehicle(fault, n_steps, period_us, n_sub, p, mix, w2_max, crit, times, points, yaws, ref_mode, prm, lim,
-                minv, dt, esc_period_us, wv, pp, pmix, pw2, a, x, xrow, xe, xm, scratch, status, cst, out, w2cmd,
-                w2wire, w2a, w2c, k, esc, wst):
-    """One vehicle's flight on scratch arrays its caller owns: no reference counting in the step loop
-    (quadrotor.jit.borrowing_kernel), whatever views the kernels below take."""
-    est_p = wv[WV_EST:WV_EST + N_ESTIMATE]
-    est_s = wst[WS_EST:WS_EST + N_ESTIMATE_STATE]
-    seed = wv[WV_SEED]
+def fly_block(faults, n_steps, period_us, n_sub, p, mix, w2_max, crit, times, points, yaws, ref_mode, prm, lim, minv,
+              dt, esc_period_us, wv, pmix, pw2, a, active, x, xrow, xe, xm, scratch, status, cst, out, w2cmd,
+              w2wire, w2a, w2c, k, esc, wst, steps, blk, steady):
+    """The flights of one block of vehicles (BLOCK lanes; ``active`` marks the lanes that fly) on scratch arrays
+    its caller owns, a row a lane: each lane's controller and bookkeeping one vehicle at a time, the physics of all
+    lanes at once (quadrotor.physics.advance_block). Each lane's row is its flight alone, bit for bit; no
+    reference counting in the step loop (quadrotor.jit.borrowing_kernel)."""
     period_i = int(period_us)
     esc_i = int(esc_period_us)
-    steps = 0
-    for step in range(n_steps):
-        t = (step * period_us) / 1e6
-        estimate_into(est_p, seed, step, x, est_s, xe)
-        measure_standard_into(xe, scratch, xm)
-        if esc_i > 0 and (step * period_i) % esc_i == 0:
-            esc_sample_into(w2a, 1.0, esc)
-        else:
-            esc[4] = 0.0
-        control(t, xm, times, points, yaws, ref_mode, prm, p, lim, minv, mix, w2_max, dt, esc, cst, out)
+    live = 0
+    for b in range(BLOCK):
         for j in range(N_STATE):
-            xrow[j] = x[j]
-        for j in range(4):
-            w2cmd[j] = out[O_W2 + j]
-        motor_command_scaled_into(w2cmd, w2_max, pw2, w2wire)
-        advance_world(x, w2wire, step * period_us, period_us, n_sub, pp, pmix, pw2, fault, crit, status, w2a,
-                      w2c, k, wv, wst)
-        verdict_row(a, t, xrow, out[O_REF:O_REF + 10], out[O_UCMD:O_UCMD + 4], w2cmd, w2c, lim, crit)
-        steps = step + 1
-        if a[A_CRASH] != 0.0 or status[S_CRASH] != 0.0:
+            blk[j * BLOCK + b] = x[b, j]
+        if active[b] != 0.0:
+            live += 1
+    for step in range(n_steps):
+        if live == 0:
             break
-    verdict_end(a, (steps * period_us) / 1e6, x, crit)
+        t = (step * period_us) / 1e6
+        for b in range(BLOCK):
+            if active[b] == 0.0:
+                continue
+            wvb = wv[b]
+            wsb = wst[b]
+            estimate_into(wvb[WV_EST:WV_EST + N_ESTIMATE], wvb[WV_SEED], step, x[b],
+                          wsb[WS_EST:WS_EST + N_ESTIMATE_STATE], xe[b])
+            measure_standard_into(xe[b], scratch[b], xm[b])
+            if esc_i > 0 and (step * period_i) % esc_i == 0:
+                esc_sample_into(w2a[b], 1.0, esc[b])
+            else:
+                esc[b, 4] = 0.0
+            control(t, xm[b], times, points, yaws, ref_mode, prm, p, lim, minv, mix, w2_max, dt, esc[b], cst[b],
+                    out[b])
+            for j in range(N_STATE):
+                xrow[b, j] = x[b, j]
+            for j in range(4):
+                w2cmd[b, j] = out[b, O_W2 + j]
+            motor_command_scaled_into(w2cmd[b], w2_max, pw2[b], w2wire[b])
+        advance_block(x, active, w2wire, step * period_us, period_us, n_sub, pmix, pw2, faults, crit, status, w2a,
+                      w2c, k, wv, wst, blk, steady)
+        for b in range(BLOCK):
+            if active[b] == 0.0:
+                continue
+            ob = out[b]
+            verdict_row(a[b], t, xrow[b], ob[O_REF:O_REF + 10], ob[O_UCMD:O_UCMD + 4], w2cmd[b], w2c[b], lim, crit)
+            steps[b] = step + 1
+            if a[b, A_CRASH] != 0.0 or status[b, S_CRASH] != 0.0:
+                active[b] = 0.0
+                live -= 1
+                verdict_end(a[b], (steps[b] * period_us) / 1e6, x[b], crit)
+                block_lane_reset(blk, b)
+    for b in range(BLOCK):
+        if active[b] != 0.0:
+            verdict_end(a[b], (steps[b] * period_us) / 1e6, x[b], crit)
 
 
 @parallel_kernel
 def fly_batch(faults, n_steps, period_us, n_sub, p, mix, w2_max, crit, times, points, yaws, ref_mode, prm, lim, minv,
               dt, esc_period_us, n_cst, worlds, plant_p, plant_mix, plant_w2_max, acc, info):
     """Vehicle i flies with fault vector faults[i] in world worlds[i] (quadrotor.world), its plant's model
-    plant_p[i] / plant_mix[i] / plant_w2_max[i] (quadrotor.mismatch); the controller is the same for all."""
-    for i in prange(faults.shape[0]):
-        cst = np.zeros(n_cst)
-        fly_vehicle(faults[i], n_steps, period_us, n_sub, p, mix, w2_max, crit, times, points, yaws, ref_mode, prm,
-                    lim, minv, dt, esc_period_us, worlds[i], plant_p[i], plant_mix[i], plant_w2_max[i], acc[i],
-                    np.zeros(N_STATE), np.zeros(N_STATE), np.zeros(N_STATE), np.zeros(N_STATE), np.zeros(N_STATE),
-                    np.zeros(3), cst, np.zeros(N_OUT), np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4),
-                    np.zeros((6, N_STATE)), np.zeros(N_ESC), np.zeros(N_WORLD_STATE))
-        for j in range(info.shape[1]):
-            info[i, j] = cst[C_LAW + j]
+    plant_p[i] / plant_mix[i] / plant_w2_max[i] (quadrotor.mismatch); the controller is the same for all. The
+    vehicles fly in blocks of BLOCK, the blocks spread over the cores; a last block's spare lanes copy its first
+    vehicle and do not fly."""
+    n = faults.shape[0]
+    for ib in prange((n + BLOCK - 1) // BLOCK):
+        lo = ib * BLOCK
+        m = min(BLOCK, n - lo)
+        active = np.zeros(BLOCK)
+        fb = np.zeros((BLOCK, faults.shape[1]))
+        wvb = np.zeros((BLOCK, worlds.shape[1]))
+        pmix = np.zeros((BLOCK, 4, 4))
+        pw2 = np.zeros(BLOCK)
+        blk = np.zeros(N_BLOCK_ROWS * BLOCK)
+        a = np.zeros((BLOCK, acc.shape[1]))
+        for b in range(BLOCK):
+            src = lo + b if b < m else lo
+            active[b] = 1.0 if b < m else 0.0
+            fb[b] = faults[src]
+            wvb[b] = worlds[src]
+            pmix[b] = plant_mix[src]
+            pw2[b] = plant_w2_max[src]
+            a[b] = acc[src]
+            for r in range(N_PARAMS):
+                blk[(B_P + r) * BLOCK + b] = plant_p[src, r]
+        cst = np.zeros((BLOCK, n_cst))
+        fly_block(fb, n_steps, period_us, n_sub, p, mix, w2_max, crit, times, points, yaws, ref_mode, prm, lim, minv,
+                  dt, esc_period_us, wvb, pmix, pw2, a, active, np.zeros((BLOCK, N_STATE)),
+                  np.zeros((BLOCK, N_STATE)), np.zeros((BLOCK, N_STATE)), np.zeros((BLOCK, N_STATE)),
+                  np.zeros((BLOCK, N_STATE)), np.zeros((BLOCK, 3)), cst, np.zeros((BLOCK, N_OUT)),
+                  np.zeros((BLOCK, 4)), np.zeros((BLOCK, 4)), np.zeros((BLOCK, 4)), np.zeros((BLOCK, 4)),
+                  np.zeros((BLOCK, 6 * N_STATE)), np.zeros((BLOCK, N_ESC)), np.zeros((BLOCK, N_WORLD_STATE)),
+                  np.zeros(BLOCK, dtype=np.int64), blk, np.zeros(BLOCK, dtype=np.bool_))
+        for b in range(m):
+            acc[lo + b] = a[b]
+            for j in range(info.shape[1]):
+                info[lo + b, j] = cst[b, C_LAW + j]
 '''
 
 
