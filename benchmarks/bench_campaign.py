@@ -43,10 +43,11 @@ def _children_cpu() -> float:
     return ru.ru_utime + ru.ru_stime
 
 
-def run(cmd: list[str], env: dict[str, str]) -> tuple[float, float]:
-    """Wall and CPU seconds (the command and every process it waited for)."""
+def run(cmd: list[str], env: dict[str, str], cwd: Path) -> tuple[float, float]:
+    """Wall and CPU seconds (the command and every process it waited for). ``cwd`` is not the checkout: ``python -m``
+    puts the working directory first on the path, ahead of PYTHONPATH, and ``before`` would run this tree's code."""
     cpu0, t0 = _children_cpu(), time.perf_counter()
-    res = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False, cwd=cwd)
     wall = time.perf_counter() - t0
     if res.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({res.returncode}):\n{res.stderr[-3000:]}")
@@ -103,7 +104,7 @@ def main() -> None:
             cmd = cmds[name]
             out = work / f"warm-{name}"
             shutil.rmtree(out, ignore_errors=True)
-            run([*cmd[:4], str(small), *cmd[5:], "--out", str(out)], envs[name])
+            run([*cmd[:4], str(small), *cmd[5:], "--out", str(out)], envs[name], spec.parent)
         walls: dict[str, list[float]] = {n: [] for n in names}
         outs: dict[str, Path] = {}
         for r in range(a.repeat):
@@ -111,7 +112,7 @@ def main() -> None:
                 out = work / f"{name}-{r}"
                 shutil.rmtree(out, ignore_errors=True)
                 load = os.getloadavg()[0]
-                wall, cpu = run([*cmds[name], "--out", str(out)], envs[name])
+                wall, cpu = run([*cmds[name], "--out", str(out)], envs[name], spec.parent)
                 walls[name].append(wall)
                 outs[name] = out
                 cpu_s = f", {cpu:.1f} s CPU" if name != "dask" else ""
@@ -132,7 +133,10 @@ def main() -> None:
             ratio = statistics.median(walls[other]) / statistics.median(walls["local"])
             print(f"{other} / local: ratio of the medians {ratio:.3f}; per repeat "
                   f"{', '.join(f'{x:.3f}' for x in ratios)}")
-        print(f"rows equal (the last run of each): {all(tb.equals(t) for tb in tables.values())}")
+        same = {n: tb.equals(t) for n, tb in tables.items()}
+        print(f"rows equal to {names[0]}'s (the last run of each): "
+              + ", ".join(f"{n} {'yes' if ok else 'NO'}" for n, ok in same.items())
+              + (" (before is other code: its rows may differ in the last bits)" if "before" in same else ""))
     finally:
         cluster.close()
         if a.keep is None:

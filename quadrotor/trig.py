@@ -10,10 +10,10 @@ serves one vehicle (sitl_plant, simulate) and a vector of them (the batch), and 
 The method is the classic one of fdlibm (Sun Microsystems, 1993; FreeBSD's msun today): a Cody-Waite reduction
 by pi/2 split in three parts, then fdlibm's minimax polynomials ``__kernel_sin`` (degree 13) and ``__kernel_cos``
 (degree 14) on [-pi/4, pi/4], and the quadrant's sign and swap. Accuracy against glibc's ``sin``/``cos``
-(correctly rounded in practice): within 1 ulp for |x| <= 1e5 rad, checked over a million arguments by
-``tests/test_trig.py``; the attitude angles of a flight stay far inside that (yaw, the one that can grow, turns
-at most a few hundred radians in a flight). Beyond 2^19 pi/2 (about 8e5 rad) the reduction loses accuracy
-gradually; nothing fails.
+(correctly rounded in practice): within 1 ulp for |x| <= 400 rad and 2 ulp up to 1e5 rad, and the very same
+bits for over 90 % of attitude angles, checked by ``tests/test_trig.py``; the attitude angles of a flight stay far
+inside that (yaw, the one that can grow, turns at most a few hundred radians in a flight). Beyond 2^19 pi/2 (about
+8e5 rad) the reduction loses accuracy gradually; nothing fails.
 """
 
 from __future__ import annotations
@@ -46,8 +46,8 @@ C6 = -1.13596475577881948265e-11
 
 @inline_kernel
 def sin_cos(x: float) -> tuple[float, float]:
-    """(sin x, cos x), each within 1 ulp of glibc's for |x| <= 1e5; the same bits compiled or interpreted, scalar
-    or vectorised."""
+    """(sin x, cos x), each within 1 ulp of glibc's for |x| <= 400 (2 ulp to 1e5); the same bits compiled or
+    interpreted, scalar or vectorised."""
     n = math.floor(x * TWO_OVER_PI + 0.5)  # the nearest multiple of pi/2 (a float: no int conversion)
     r = ((x - n * PIO2_1) - n * PIO2_2) - n * PIO2_3
     z = r * r
