@@ -81,7 +81,9 @@ class Timing:
 # The vehicles a block integrates side by side (:func:`advance_block`). A compile-time constant on purpose: with it
 # every index of a block is a constant row offset plus the lane, so the compiler needs no run-time alias checks
 # between the rows and vectorises the loop over the lanes (four lanes a 256-bit instruction here); with a run-time
-# width it gave up ("too many memory checks"). Eight: two vector instructions a lane loop, little padding.
+# width it gave up ("too many memory checks"). Sixteen, not eight: LLVM does not vectorise a loop of fewer than 16
+# iterations that needs any run-time check (p, the plant's parameters, came from another array at first), and a
+# last block's idle lanes cost little.
 BLOCK = 16
 # Scratch of one vehicle (its ``k``, (6, N_STATE)): RK4's four slopes and the stage point, then the motors' values.
 K_RK4 = 5 * N_STATE
