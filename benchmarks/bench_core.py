@@ -14,10 +14,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from companion.controller import ControllerConfig
 from quadftc.lab.batch import run_batch
 from quadftc.lab.scenario import Scenario
 from quadftc.lab.simulate import simulate
+from quadlaws.controller import ControllerConfig
 from quadrotor.airframe import load_airframe
 from quadrotor.estimate import load_state_noise
 from quadrotor.mixer import mixer_matrix

@@ -23,7 +23,7 @@ CHILD = r"""
 import json, sys, time
 import numpy as np
 import companion
-from companion.controller import ControllerConfig
+from quadlaws.controller import ControllerConfig
 from quadftc.lab.batch import run_batch
 from quadftc.lab.scenario import Scenario
 

@@ -1,2 +1,2 @@
-"""The companion computer: mission -> reference -> cascade (Eq. 4) -> channel controllers (CISMC Eqs. 5-7 or PID
-Eq. 8) -> actuator saturation filter -> inverse mixer (Eq. 2) -> motor commands; and its MAVLink/MQTT daemon."""
+"""The companion-computer daemon: reads the vehicle's state over MAVLink, follows the mission it downloads, flies a
+control law from ``quadlaws`` and sends motor outputs back; telemetry and commands over MQTT."""

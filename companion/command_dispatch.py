@@ -14,11 +14,11 @@ from typing import Any, Protocol
 from companion.command_gate import CommandGate
 from companion.commands import ClearFault, CommandError, Disarm, InjectFault, SetController, parse_command
 from companion.config import CompanionConfig
-from companion.controller import Controller, ControllerConfig
 from companion.lockstep import LockstepResponder
 from companion.mav import mavlink
 from companion.param_client import ParamClient
 from companion.state_input import MeasuredState
+from quadlaws.controller import Controller, ControllerConfig
 from quadrotor.fault import FAULT_CODE_BY_KIND
 from quadrotor.mission import Schedule
 from quadrotor.protocol import FORCE_DISARM_MAGIC
@@ -116,7 +116,7 @@ class CommandDispatch:
     def request_esc_stream(self) -> None:
         """A law that reads the ESCs asks the vehicle for ESC_TELEMETRY_1_TO_4 at its sampling period."""
         period_us = int(getattr(self.host.controller, "esc_period_us", 0) or 0)
-        if period_us > 0:  # the law declares an ESC period (companion.law: esc_period_us)
+        if period_us > 0:  # the law declares an ESC period (quadlaws.law: esc_period_us)
             self.send_command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
                                    float(mavlink.MAVLINK_MSG_ID_ESC_TELEMETRY_1_TO_4), float(period_us))
 

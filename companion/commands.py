@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from companion.registry import get_law, law_names
+from quadlaws.registry import get_law, law_names
 from quadrotor.fault import FAULT_KIND_BY_CODE
 
 FAULT_KINDS = tuple(FAULT_KIND_BY_CODE.values())  # the plant's one fault model (quadrotor.fault)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from companion.controller import ControllerConfig
 from companion.mqtt_bridge import MqttConfig
+from quadlaws.controller import ControllerConfig
 from quadrotor.geodetic import Home
 from quadrotor.wire import STATE_SOURCES
 

@@ -41,7 +41,6 @@ import numpy as np
 
 from companion.command_dispatch import CommandDispatch
 from companion.config import CompanionConfig, CompanionConfigError
-from companion.controller import Controller, ControllerConfig
 from companion.link import MavLink
 from companion.lockstep import N_CONTROLS, LockstepResponder
 from companion.mav import ARMED, COMPANION_COMPONENT_ID, LOCKSTEP_FLAG, mavlink
@@ -58,6 +57,7 @@ from companion.vehicle_events import VehicleEvents
 from mavframe import param_value as param_wire
 from mavframe.statustext import STATUSTEXT_LEN, text_field
 from mavframe.vehicle_events import event_message
+from quadlaws.controller import Controller, ControllerConfig
 from quadrotor.airframe import load_airframe
 from quadrotor.mission import Schedule
 from quadrotor.protocol import VehicleEvent

@@ -17,12 +17,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from companion.bumpless import bumpless_switch
-from companion.controller import C_USAT, C_W2, O_W2, Controller
 from companion.mav import FLYING_MODE
 from companion.record import FlightRecord
 from companion.state_input import MeasuredState
 from companion.stats import LoopStats
+from quadlaws.bumpless import bumpless_switch
+from quadlaws.controller import C_USAT, C_W2, O_W2, Controller
 
 log = logging.getLogger(__name__)
 
@@ -61,7 +61,7 @@ class LockstepResponder:
         self._cached = (ZERO_CONTROLS, 0)
 
     def request_switch(self, new: Controller) -> None:
-        """Fly ``new`` from the next controller update on, taking over bumplessly (see :mod:`companion.bumpless`)."""
+        """Fly ``new`` from the next controller update on, taking over bumplessly (see :mod:`quadlaws.bumpless`)."""
         self._pending = new
 
     def answer(self, state: MeasuredState, flying: bool,

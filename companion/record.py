@@ -14,7 +14,7 @@ from typing import TextIO
 
 import numpy as np
 
-from companion.controller import O_PHID, O_REF, O_THETAD, O_UCMD, O_USAT, O_W2
+from quadlaws.controller import O_PHID, O_REF, O_THETAD, O_UCMD, O_USAT, O_W2
 from quadrotor.storage import abandon, describe
 
 HEADER = ("t_us,x_ref,y_ref,z_ref,vx_ref,vy_ref,vz_ref,ax_ref,ay_ref,az_ref,psi_ref,"

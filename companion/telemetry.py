@@ -8,11 +8,11 @@ from typing import Any
 
 import numpy as np
 
-from companion.controller import O_PHID, O_REF, O_THETAD, O_UCMD, O_USAT, O_W2, Controller
 from companion.mission_sync import MissionSync
 from companion.session import Session
 from companion.state_input import MeasuredState
 from companion.stats import LoopStats
+from quadlaws.controller import O_PHID, O_REF, O_THETAD, O_UCMD, O_USAT, O_W2, Controller
 from quadrotor.fault import FAULT_KIND_BY_CODE, GAMMA_KINDS
 
 

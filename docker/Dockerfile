@@ -19,6 +19,7 @@ RUN python -m venv /opt/quadftc/venv \
 COPY quadrotor/ /tmp/src/quadrotor/
 COPY mavframe/ /tmp/src/mavframe/
 COPY sitl_plant/ /tmp/src/sitl_plant/
+COPY quadlaws/ /tmp/src/quadlaws/
 COPY companion/ /tmp/src/companion/
 COPY quadftc/ /tmp/src/quadftc/
 RUN /opt/quadftc/venv/bin/pip install --no-cache-dir --disable-pip-version-check --no-deps \

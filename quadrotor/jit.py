@@ -20,7 +20,7 @@ from typing import Any, TypeVar
 F = TypeVar("F", bound=Callable[..., Any])
 
 # The packages that hold kernels or call them; tests and benchmarks beside them at the root do not count.
-_PACKAGES = ("quadrotor", "mavframe", "sitl_plant", "companion", "quadftc")
+_PACKAGES = ("quadrotor", "mavframe", "quadlaws", "sitl_plant", "companion", "quadftc")
 
 _WANT_JIT = os.environ.get("QUADFTC_JIT", "1") not in ("0", "false", "no")
 
@@ -110,7 +110,7 @@ def vector_kernel(fn: F) -> F:
 
 def inline_kernel(fn: F) -> F:
     """Like :func:`kernel`, and inlined into every compiled caller at numba's IR level (``inline="always"``): for
-    the small steps the framework calls once a control period through a seam (companion.law_kernels), so that the
+    the small steps the framework calls once a control period through a seam (quadlaws.law_kernels), so that the
     seam costs no call at run time. The same operations in the same order: the results stay bit-identical. Called
     from Python it is an ordinary kernel."""
     if _numba is None:

@@ -12,13 +12,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.aftc import AftcConfigError, load_aftc_config, relaxed_hover
-from companion.allocation import allocate
-from companion.controller import ControllerConfig
 from quadftc.lab.batch import run_batch
 from quadftc.lab.scenario import Scenario
 from quadftc.lab.simulate import simulate
 from quadftc.lab.verdict import verdict_fields
+from quadlaws.aftc import AftcConfigError, load_aftc_config, relaxed_hover
+from quadlaws.allocation import allocate
+from quadlaws.controller import ControllerConfig
 from quadrotor.airframe import load_airframe
 from quadrotor.esc import esc_rpm, w2_from_rpm
 from quadrotor.fault import Fault

@@ -7,12 +7,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.cascade import attitude_reference
-from companion.cismc import cismc_channel
-from companion.gains import GainsError, load_cismc_gains, load_pid_gains
-from companion.pid import pid_channel
-from companion.reference import mode_code, reference_at
-from companion.saturation import ActuatorLimits, saturation_filter
+from quadlaws.cascade import attitude_reference
+from quadlaws.cismc import cismc_channel
+from quadlaws.gains import GainsError, load_cismc_gains, load_pid_gains
+from quadlaws.pid import pid_channel
+from quadlaws.reference import mode_code, reference_at
+from quadlaws.saturation import ActuatorLimits, saturation_filter
 from quadrotor.airframe import load_airframe
 
 TIMES = np.array([0.0, 10.0, 20.0, 30.0, 40.0])

@@ -10,15 +10,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.bumpless import bumpless_switch
 from companion.commands import CommandError, SetController, parse_command
-from companion.controller import C_CLIP_W2, C_USAT, C_W2, O_REF, O_UCMD, O_W2, Controller, ControllerConfig
-from companion.gains import GainsError
-from companion.law import LawContext
-from companion.registry import get_law, law_names
 from quadftc.lab.batch import run_batch
 from quadftc.lab.scenario import Scenario
 from quadftc.lab.simulate import fly, simulate
+from quadlaws.bumpless import bumpless_switch
+from quadlaws.controller import C_CLIP_W2, C_USAT, C_W2, O_REF, O_UCMD, O_W2, Controller, ControllerConfig
+from quadlaws.gains import GainsError
+from quadlaws.law import LawContext
+from quadlaws.registry import get_law, law_names
 from quadrotor.airframe import load_airframe
 from quadrotor.fault import Fault
 
@@ -39,7 +39,7 @@ def run_cli(*args: str, module: str = "quadftc") -> subprocess.CompletedProcess:
 def test_the_built_in_laws_are_registered_through_the_entry_point_group():
     eps = {ep.name: ep for ep in entry_points(group="quadftc.laws")}
     for name in ("cismc", "pid", "aftc"):
-        assert eps[name].value == f"companion.builtin_laws:{name.upper()}"
+        assert eps[name].value == f"quadlaws.builtin_laws:{name.upper()}"
         assert eps[name].dist.metadata["Name"] == "quadftc"
         law = get_law(name)
         assert law.name == name and law.compiled and law.output == "u"

@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.controller import ControllerConfig
 from quadftc.lab.batch import run_batch
 from quadftc.lab.flight_data import FlightData
 from quadftc.lab.scenario import Scenario
 from quadftc.lab.simulate import judge, simulate
 from quadftc.lab.verdict import verdict_fields
+from quadlaws.controller import ControllerConfig
 from quadrotor.fault import Fault
 
 ROOT = Path(__file__).resolve().parents[1]

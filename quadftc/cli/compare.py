@@ -10,10 +10,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from companion.registry import label
 from quadftc.cli.fly import add_fly_arguments, fly_options, signal_exit, stop_on_signals
 from quadftc.lab.plotting import plots_module
 from quadftc.lab.scenario import ScenarioError, add_scenario_arguments, controllers_from_arg, scenario_from_args
+from quadlaws.registry import label
 from quadrotor.jit import announce_first_compile
 
 DESCRIPTION = (

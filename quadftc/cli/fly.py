@@ -11,8 +11,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from companion.registry import label
 from quadftc.lab.scenario import ScenarioError, add_scenario_arguments, scenario_from_args
+from quadlaws.registry import label
 from quadrotor.jit import announce_first_compile
 
 DESCRIPTION = (

@@ -21,8 +21,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def describe(name: str) -> dict[str, Any]:
-    from companion.law import gains_schema
-    from companion.registry import get_law
+    from quadlaws.law import gains_schema
+    from quadlaws.registry import get_law
 
     law = get_law(name)
     return {"name": law.name, "source": law.source, "kind": "compiled" if law.compiled else "python",
@@ -34,7 +34,7 @@ def describe(name: str) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from companion.registry import law_names
+    from quadlaws.registry import law_names
 
     rows = []
     if args.controller:

@@ -7,11 +7,11 @@ import json
 import sys
 from pathlib import Path
 
-from companion.registry import label
 from quadftc.lab.flight_dir import write_flight_dir
 from quadftc.lab.scenario import ScenarioError, add_scenario_arguments, scenario_from_args
 from quadftc.lab.simulate import simulate
 from quadftc.lab.verdict import verdict_line
+from quadlaws.registry import label
 from quadrotor.jit import announce_first_compile
 
 DESCRIPTION = ("Fly one scenario in-process: the paper's model, fault, controller and saturation filter, stepped "

@@ -21,7 +21,6 @@ from typing import Any
 
 import numpy as np
 
-from companion.reference import mode_code, reference_at
 from quadftc.cli.progress import Progress
 from quadftc.ground.gcs import GroundStation, GroundStationError, mavlink, result_text, state_text
 from quadftc.ground.processes import Children
@@ -29,6 +28,7 @@ from quadftc.ground.stack_args import companion_args, free_udp_port, plant_args
 from quadftc.lab.flight_data import FlightData
 from quadftc.lab.plotting import plots_module
 from quadftc.lab.scenario import Scenario
+from quadlaws.reference import mode_code, reference_at
 from quadrotor.mission import MissionItem
 
 EXIT_COMPLETED, EXIT_CRASHED, EXIT_NOT_FLOWN = 0, 1, 2

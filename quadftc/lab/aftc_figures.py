@@ -12,9 +12,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from companion.controller import ControllerConfig
 from quadftc.lab.scenario import Scenario
 from quadftc.lab.simulate import simulate
+from quadlaws.controller import ControllerConfig
 from quadrotor.fault import Fault
 
 CASES = (("physical", 0.9, 60.0), ("physical", 0.985, 60.0), ("physical", 0.99, 60.0), ("paper", 0.6, 12.0))

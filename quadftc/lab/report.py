@@ -15,10 +15,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from companion.registry import label
 from quadftc.lab.scenario import Scenario
 from quadftc.lab.simulate import simulate
 from quadftc.lab.sweep import gamma_grid, sweep
+from quadlaws.registry import label
 from quadrotor.fault import Fault
 
 PAPER_GAMMA = 0.15
@@ -30,7 +30,7 @@ AFTC_LAWS = ["cismc", "pid", "aftc"]
 
 def beyond_laws() -> list[str]:
     """The laws of the section beyond the paper: quadftc's three, then every other registered law (docs/laws.md)."""
-    from companion.registry import law_names
+    from quadlaws.registry import law_names
 
     return [*AFTC_LAWS, *(n for n in law_names() if n not in AFTC_LAWS)]
 

@@ -12,10 +12,10 @@ from typing import Any
 
 import numpy as np
 
-from companion.registry import label
 from quadftc.lab.batch import run_scenarios
 from quadftc.lab.scenario import Scenario
 from quadftc.lab.verdict import verdict_fields
+from quadlaws.registry import label
 from quadrotor.estimate import load_state_noise
 from quadrotor.fault import Fault
 from quadrotor.wind import TURBULENCE_LEVELS

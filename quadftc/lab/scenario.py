@@ -12,12 +12,12 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from companion.controller import ControllerConfig
-from companion.gains import pid_presets
-from companion.reference import REFERENCE_MODES
-from companion.registry import canonical, get_law, law_names
 from quadftc import __version__
 from quadftc.ground.mission_files import load_mission
+from quadlaws.controller import ControllerConfig
+from quadlaws.gains import pid_presets
+from quadlaws.reference import REFERENCE_MODES
+from quadlaws.registry import canonical, get_law, law_names
 from quadrotor.airframe import Airframe, load_airframe, preset_names
 from quadrotor.cli_parser import naming_flag
 from quadrotor.crash import CrashCriteria
@@ -104,8 +104,8 @@ class Scenario:
 
     def settings(self) -> dict[str, Any]:
         """Every resolved parameter, for summary.json."""
-        from companion.law import LawContext, gains_as_dict
-        from companion.saturation import ActuatorLimits
+        from quadlaws.law import LawContext, gains_as_dict
+        from quadlaws.saturation import ActuatorLimits
 
         af = self.load_airframe()
         sched = self.schedule()
@@ -228,7 +228,7 @@ def scenario_from_args(args: argparse.Namespace, law: str | None = None) -> Scen
                                 yaw_for_inversion=args.yaw_inversion, filter_tau=args.filter_tau,
                                 gains=gains_for(getattr(args, "gains", None), law),
                                 aftc=getattr(args, "aftc_config", None))
-        from companion.aftc import load_aftc_config
+        from quadlaws.aftc import load_aftc_config
 
         if ctrl.aftc:  # --aftc-config is read by aftc only, but a bad file is refused whatever the law
             load_aftc_config(ctrl.aftc)
@@ -241,7 +241,7 @@ def scenario_from_args(args: argparse.Namespace, law: str | None = None) -> Scen
         fault_vector(sc.faults)
         sc.load_airframe()
         sc.world.vector(sc.timing.period_us, sc.timing.substeps, sc.plant_airframe().w2_max)
-        from companion.law import LawContext
+        from quadlaws.law import LawContext
 
         ctrl.law_spec.read_gains(ctrl.gains, LawContext(sc.load_airframe(), ctrl, sc.timing.dt))  # errors now
         sc.schedule()

@@ -9,10 +9,10 @@ from typing import Any
 
 import numpy as np
 
-from companion.controller import O_PHID, O_REF, O_UCMD, O_USAT, O_W2, Controller
 from quadftc.lab.flight_data import FlightData
 from quadftc.lab.scenario import Scenario
 from quadftc.lab.verdict import A_CRASH, new_accumulator, verdict_end, verdict_fields, verdict_row
+from quadlaws.controller import O_PHID, O_REF, O_UCMD, O_USAT, O_W2, Controller
 from quadrotor.esc import esc_sample_into
 from quadrotor.physics import Vehicle
 from quadrotor.wire import measure, measure_standard_into, motor_command_scaled_into
@@ -42,7 +42,7 @@ def build_summary(scenario: Scenario, acc: np.ndarray, extra: dict[str, Any] | N
 
 def judge(scenario: Scenario, data: FlightData) -> np.ndarray:
     """Replay a recorded flight through the verdict accumulator (used for flights through the stack)."""
-    from companion.saturation import ActuatorLimits
+    from quadlaws.saturation import ActuatorLimits
 
     af = scenario.load_airframe()
     lim = ActuatorLimits.paper(af, scenario.controller.filter_tau).vector()

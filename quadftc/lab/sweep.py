@@ -25,8 +25,8 @@ def gamma_grid(lo: float, hi: float, resolution: float) -> np.ndarray:
 def sweep(scenario: Scenario, laws: list[str], gammas: np.ndarray, show_progress: bool = True,
           gains: dict[str, str | None] | None = None) -> dict[str, Any]:
     """Survival against gamma for each law (``gains``: a gains file per law, else each law's own)."""
-    from companion.controller import Controller
-    from companion.registry import label
+    from quadlaws.controller import Controller
+    from quadlaws.registry import label
 
     results: dict[str, Any] = {}
     for law in laws:

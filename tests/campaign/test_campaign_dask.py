@@ -102,7 +102,7 @@ def test_workers_running_another_quadftc_are_refused_before_any_flight(tmp_path)
 
     repo = Path(__file__).resolve().parents[2]
     other = tmp_path / "other"
-    for d in ("quadrotor", "companion", "quadftc", "configs", "missions"):
+    for d in ("quadrotor", "quadlaws", "companion", "quadftc", "configs", "missions"):
         shutil.copytree(repo / d, other / d, ignore=shutil.ignore_patterns("__pycache__"))
     with open(other / "quadrotor" / "physics.py", "a") as f:
         f.write("\n# another version of the plant\n")

@@ -213,7 +213,7 @@ def test_world_flags_are_axes_seeded_from_the_spec_and_rows_equal_simulate(tmp_p
 
 
 def test_a_plug_in_law_is_a_campaign_law_like_the_built_in_ones(tmp_path):
-    from companion.registry import law_names
+    from quadlaws.registry import law_names
 
     assert "pd" in law_names()  # examples/laws, installed by scripts/setup
     doc = {"base": {"reference": "step", "duration": 14, "fault_time": 11}, "laws": ["pd", "cismc"],

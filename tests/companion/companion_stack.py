@@ -338,7 +338,7 @@ def in_process_flight(n_steps: int, law: str = "cismc", source: str = "standard"
     controller outputs (n, 24), the state after the last period). The controls go through float32 exactly as
     HIL_ACTUATOR_CONTROLS carries them (written out here, independently of quadrotor.wire.motor_command_into).
     """
-    from companion.controller import O_W2, Controller, ControllerConfig
+    from quadlaws.controller import O_W2, Controller, ControllerConfig
     from quadrotor.airframe import load_airframe
     from quadrotor.mission import schedule_from_items
     from quadrotor.physics import Vehicle

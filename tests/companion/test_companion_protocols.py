@@ -12,13 +12,13 @@ import pytest
 from companion_stack import square_items
 
 from companion import mqtt_bridge
-from companion.bumpless import bumpless_switch
 from companion.commands import ClearFault, CommandError, Disarm, InjectFault, SetController, parse_command
-from companion.controller import C_USAT, O_UCMD, Controller, ControllerConfig
 from companion.mav import mavlink
 from companion.mission_download import MissionDownloader, MissionDownloadError
 from companion.mqtt_bridge import MqttBridge, MqttConfig, MqttConfigError
 from mavframe.mission_protocol import Timeouts
+from quadlaws.bumpless import bumpless_switch
+from quadlaws.controller import C_USAT, O_UCMD, Controller, ControllerConfig
 from quadrotor.airframe import load_airframe
 from quadrotor.geodetic import Home
 from quadrotor.mission import schedule_from_items

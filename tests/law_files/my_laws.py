@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from companion.law import Law
+from quadlaws.law import Law
 from quadrotor.jit import kernel
 
 

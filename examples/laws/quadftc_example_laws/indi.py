@@ -12,7 +12,7 @@ gyroscopic terms, a motor that no longer gives what it is told -- is in dw_f, so
 
 The output is motor w^2 (``output="w2"``): the law allocates itself, within the motor limits it estimates from
 the ESC telemetry (a motor whose applied speed stays below its command is capped at what it gives), ranking
-thrust, then roll/pitch, then yaw (quadftc's constrained allocation, companion.allocation). When the caps leave
+thrust, then roll/pitch, then yaw (quadftc's constrained allocation, quadlaws.allocation). When the caps leave
 no yaw authority the vehicle spins and the position loop's tilt is inverted at the measured yaw, as Sun et al.
 fly a quadrotor that has lost a rotor (Sun, Wang, Smeur, de Croon et al., "Incremental nonlinear fault-tolerant
 control of a quadrotor with complete loss of two opposing rotors", IEEE T-RO 2021; "Upset recovery control for
@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.aftc import relaxed_reference_derivatives
-from companion.allocation import allocate
-from companion.law import Law, LawContext
+from quadlaws.aftc import relaxed_reference_derivatives
+from quadlaws.allocation import allocate
+from quadlaws.law import Law, LawContext
 from quadrotor.esc import w2_from_rpm
 from quadrotor.jit import kernel
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.law import Law, LawContext
+from quadlaws.law import Law, LawContext
 from quadrotor.jit import kernel
 
 
@@ -50,7 +50,7 @@ def pack(g: PdGains, ctx: LawContext) -> np.ndarray:
 @kernel
 def step(t: float, x: np.ndarray, ref: np.ndarray, prm: np.ndarray, p: np.ndarray, dt: float, esc: np.ndarray,
          w2: np.ndarray, st: np.ndarray, u: np.ndarray, att: np.ndarray) -> None:
-    """One control period (companion.law.step_signature names every argument). x is the measured state
+    """One control period (quadlaws.law.step_signature names every argument). x is the measured state
     [phi, dphi, theta, dtheta, psi, dpsi, x, dx, y, dy, z, dz] in ENU; ref is [x, y, z, dx, dy, dz, ddx, ddy, ddz,
     psi]. Write u and, for the records, att = (phi_d, theta_d). No allocation here: numba compiles this."""
     phi, dphi, theta, dtheta, psi, dpsi = x[0], x[1], x[2], x[3], x[4], x[5]

@@ -7,11 +7,11 @@ import sys
 import numpy as np
 import pytest
 
-from companion.controller import ControllerConfig
-from companion.registry import get_law
 from quadftc.lab.flight_data import FlightData
 from quadftc.lab.scenario import Scenario
 from quadftc.lab.simulate import fly, simulate
+from quadlaws.controller import ControllerConfig
+from quadlaws.registry import get_law
 from quadrotor.airframe import load_airframe
 from quadrotor.fault import Fault
 

@@ -10,14 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.controller import ControllerConfig
-from companion.gains import GainsError
-from companion.law import LawContext
-from companion.registry import get_law
 from quadftc.lab.batch import run_batch
 from quadftc.lab.flight_data import FlightData
 from quadftc.lab.scenario import Scenario
 from quadftc.lab.simulate import fly, simulate
+from quadlaws.controller import ControllerConfig
+from quadlaws.gains import GainsError
+from quadlaws.law import LawContext
+from quadlaws.registry import get_law
 from quadrotor.airframe import load_airframe
 from quadrotor.fault import Fault
 

@@ -1,5 +1,5 @@
 """What a Dask worker must share with the client for its rows to be the client's: the source of the packages
-that fly (quadrotor, companion, quadftc) and the data files they read (configs, missions), as one digest. The
+that fly (quadrotor, quadlaws, companion, quadftc) and the data files they read (configs, missions), as one digest. The
 same checkout, wheel or Docker image gives the same digest wherever it is installed (paths are relative)."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import hashlib
 import importlib
 from pathlib import Path
 
-PACKAGES = ("quadrotor", "companion", "quadftc")
+PACKAGES = ("quadrotor", "quadlaws", "companion", "quadftc")
 
 
 def _files(root: Path, pattern: str) -> list[Path]:

@@ -277,7 +277,7 @@ def parse_spec(doc: Any, laws_known: tuple[str, ...] | None = None) -> Spec:
 
 def _known_laws() -> tuple[str, ...]:
     """The registered laws (entry-point group quadftc.laws): a law installed as a plug-in is a campaign's law."""
-    from companion.registry import law_names
+    from quadlaws.registry import law_names
 
     return tuple(law_names())
 

@@ -128,9 +128,9 @@ def _threads() -> int:
 def _fly(scenarios: list[Scenario]) -> tuple[list[dict[str, Any]], list[dict[str, Any] | None]]:
     """The verdict (simulate's summary fields) of each vehicle, and the law's own findings where it reports
     them (aftc: fault detection and mode)."""
-    from companion.controller import Controller
     from quadftc.lab.batch import run_scenarios
     from quadftc.lab.verdict import verdict_fields
+    from quadlaws.controller import Controller
 
     sc = scenarios[0]
     law = sc.controller.law_spec

@@ -1,8 +1,8 @@
 """The companion's control chain, in the order PX4 runs it: reference -> position controllers -> Eq. (4) ->
 attitude controllers -> actuator saturation filter -> inverse mixer (Eq. 2) -> normalised motor commands.
 
-The law in the middle is a plug-in (:mod:`companion.law`, :mod:`companion.registry`); the framework around it
-(:mod:`companion.law_kernels`) is compiled once per law, and the daemon, the in-process simulation and the batched
+The law in the middle is a plug-in (:mod:`quadlaws.law`, :mod:`quadlaws.registry`); the framework around it
+(:mod:`quadlaws.law_kernels`) is compiled once per law, and the daemon, the in-process simulation and the batched
 sweep all call that, so every path computes the same numbers. :class:`Controller` is the plain object around it,
 with one ``update(t, state)`` in the manner of RotorPy.
 """
@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from companion.cascade import YAW_FOR_INVERSION
-from companion.law import Law, LawContext
-from companion.law_kernels import (
+from quadlaws.cascade import YAW_FOR_INVERSION
+from quadlaws.law import Law, LawContext
+from quadlaws.law_kernels import (
     C_CLIP_W2,
     C_LAW,
     C_USAT,
@@ -32,9 +32,9 @@ from companion.law_kernels import (
     control_kernel,
     output_stage,
 )
-from companion.reference import N_REF, mode_code, reference_at
-from companion.registry import canonical, get_law, law_names
-from companion.saturation import ActuatorLimits
+from quadlaws.reference import N_REF, mode_code, reference_at
+from quadlaws.registry import canonical, get_law, law_names
+from quadlaws.saturation import ActuatorLimits
 from quadrotor.airframe import Airframe
 from quadrotor.mission import Schedule
 from quadrotor.mixer import inverse_mixer_matrix, mixer_matrix
@@ -46,7 +46,7 @@ __all__ = ["C_CLIP_W2", "C_LAW", "C_USAT", "C_W2", "N_ESC", "N_OUT", "O_PHID", "
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    law: str = "cismc"  # a registered law (companion.registry) or path/to/file.py:OBJECT
+    law: str = "cismc"  # a registered law (quadlaws.registry) or path/to/file.py:OBJECT
     pid_preset: str = "per-degree"
     reference: str = "ramp"
     yaw_for_inversion: str = "desired"

@@ -4,7 +4,7 @@ allocation within the estimated motor limits and, when those make yaw infeasible
 Modes (state slot S_MODE): 0 passive (exactly CISMC, Table 4), 1 reallocated with yaw held, 2 relaxed yaw: the
 yaw demand is dropped (the vehicle spins, Mueller & D'Andrea's relaxed hover), Eq. (4) is inverted with the
 measured (led) yaw and the attitude loops track the rotating references with their derivatives. The controller
-is never told the fault: it decides from :mod:`companion.fdi`. Parameters: ``configs/controllers/aftc.yaml``.
+is never told the fault: it decides from :mod:`quadlaws.fdi`. Parameters: ``configs/controllers/aftc.yaml``.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""quadftc's own laws, registered through the same interface as a user's (:mod:`companion.law`): the paper's
-CISMC and PID cascades (Eqs. 4-8, Table 4) and AFTC (issue 8, :mod:`companion.aftc`), which is CISMC until its
+"""quadftc's own laws, registered through the same interface as a user's (:mod:`quadlaws.law`): the paper's
+CISMC and PID cascades (Eqs. 4-8, Table 4) and AFTC (issue 8, :mod:`quadlaws.aftc`), which is CISMC until its
 fault detection fires and then supplies its own allocation within the estimated motor limits.
 
 Each cascade runs in PX4's order: position controllers -> Eq. (4) -> attitude controllers; the framework adds
@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.aftc import (
+from quadlaws.aftc import (
     AP_ATT,
     AP_B,
     AP_D,
@@ -43,13 +43,13 @@ from companion.aftc import (
     motor_caps,
     relaxed_reference_derivatives,
 )
-from companion.allocation import ALLOC_ROLL_PITCH, ALLOC_THRUST, ALLOC_YAW, allocate, symmetric_authority
-from companion.cascade import attitude_reference
-from companion.cismc import cismc_channel
-from companion.fdi import fdi_step
-from companion.gains import CHANNELS, CISMC_KEYS, PidGains, load_cismc_gains, load_pid_gains
-from companion.law import Law, LawContext
-from companion.pid import pid_channel
+from quadlaws.allocation import ALLOC_ROLL_PITCH, ALLOC_THRUST, ALLOC_YAW, allocate, symmetric_authority
+from quadlaws.cascade import attitude_reference
+from quadlaws.cismc import cismc_channel
+from quadlaws.fdi import fdi_step
+from quadlaws.gains import CHANNELS, CISMC_KEYS, PidGains, load_cismc_gains, load_pid_gains
+from quadlaws.law import Law, LawContext
+from quadlaws.pid import pid_channel
 from quadrotor.frames import wrap_pi
 from quadrotor.jit import inline_kernel
 from quadrotor.model import (
@@ -75,7 +75,7 @@ from quadrotor.model import (
 from quadrotor.resources import configs_dir
 
 # Parameter vector: the cascade's options, then the gains (CISMC: 6 x (k0, k1, K, mu); PID: 6 x (kP, kI, kD)),
-# then for aftc its parameter vector (companion.aftc.AP_*).
+# then for aftc its parameter vector (quadlaws.aftc.AP_*).
 (OPT_Z_FF, OPT_U1_MIN, OPT_YAW_MEASURED, OPT_COS_MIN) = range(4)
 N_OPT = 4
 PRM_GAINS = N_OPT
@@ -145,7 +145,7 @@ def cismc_cascade(t: float, xm: np.ndarray, ref: np.ndarray, prm: np.ndarray, p:
                                         cos_tilt / m, st[L_SIGMA + 2], cis[8], cis[9], cis[10], cis[11], dt)
     if active:
         motor_caps(ast, aft, ast[S_CAPS:S_CAPS + 4])  # the limits as estimated
-        # Thrust demand kept below what leaves roll and pitch balanced (companion.aftc.balanced_thrust_max): the
+        # Thrust demand kept below what leaves roll and pitch balanced (quadlaws.aftc.balanced_thrust_max): the
         # allocation ranks thrust first, and a saturated thrust demand would otherwise spend the attitude authority.
         f_bal = balanced_thrust_max(ast[S_CAPS:S_CAPS + 4], aft)
         if u1 > f_bal:
@@ -333,7 +333,7 @@ def aftc_status(st: np.ndarray) -> tuple[int, int]:
 
 def _bumpless(kind: str) -> Any:
     def hook(old: Any, new: Any, t: float, xm: np.ndarray, cst: np.ndarray) -> None:
-        from companion.bumpless import cascade_bumpless
+        from quadlaws.bumpless import cascade_bumpless
 
         cascade_bumpless(kind, old, new, t, xm, cst)
 

@@ -16,11 +16,11 @@ import sys
 from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
 
-from companion.law import Law, LawError
+from quadlaws.law import Law, LawError
 
 GROUP = "quadftc.laws"
-BUILTINS = {"cismc": "companion.builtin_laws:CISMC", "pid": "companion.builtin_laws:PID",
-            "aftc": "companion.builtin_laws:AFTC"}
+BUILTINS = {"cismc": "quadlaws.builtin_laws:CISMC", "pid": "quadlaws.builtin_laws:PID",
+            "aftc": "quadlaws.builtin_laws:AFTC"}
 
 
 class UnknownLawError(LawError):
@@ -66,7 +66,7 @@ def _as_law(obj: object, name: str, source: str) -> Law:
         law = Law(name=name, python=obj, gains=getattr(obj, "gains", None),
                   output=getattr(obj, "output", "u"), summary=(obj.__doc__ or "").strip().split("\n")[0])
     else:
-        raise LawError(f"{source}: {obj!r} is neither a companion.law.Law nor a class with reset() and update()")
+        raise LawError(f"{source}: {obj!r} is neither a quadlaws.law.Law nor a class with reset() and update()")
     return law.with_source(source)
 
 

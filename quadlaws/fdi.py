@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from companion.aftc import (
+from quadlaws.aftc import (
     AP_ARM_Z,
     AP_D,
     AP_ESC_DEB,

@@ -26,12 +26,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from companion.builtin_laws import L_CLIP_ASIN, L_CLIP_U1, L_INTEGRAL, L_SIGMA, OPT_YAW_MEASURED
-from companion.law_kernels import C_CLIP_W2, C_LAW, C_USAT, C_W2, O_PHID, O_REF, O_THETAD, O_UCMD
+from quadlaws.builtin_laws import L_CLIP_ASIN, L_CLIP_U1, L_INTEGRAL, L_SIGMA, OPT_YAW_MEASURED
+from quadlaws.law_kernels import C_CLIP_W2, C_LAW, C_USAT, C_W2, O_PHID, O_REF, O_THETAD, O_UCMD
 from quadrotor.frames import wrap_pi
 
 if TYPE_CHECKING:
-    from companion.controller import Controller
+    from quadlaws.controller import Controller
 
 X, Y, Z, PHI, THETA, PSI = range(6)
 
