@@ -31,7 +31,7 @@ CONFIG_FLAGS = {"control rate": "--rate", "target system": "--target-system", "s
                 "link timeout": "--link-timeout", "telemetry rate": "--telemetry-rate", "poll time": "--poll",
                 "filter bandwidth": "--filter-tau", "home": "--home", "MQTT": "--mqtt", "connection": "--connect",
                 "reference": "--reference", "yaw": "--yaw-inversion", "PID preset": "--pid-preset",
-                "control law": "--controller"}
+                "control law": "--controller", "command window": "--command-window"}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -88,6 +88,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "with an error event [10]")
     g.add_argument("--command-burst", type=float, default=20.0, metavar="N",
                    help="... and at most this many at once [20]")
+    g.add_argument("--command-key", default=None, metavar="KEY",
+                   help="MQTT commands must be signed with this key (HMAC-SHA256 with a timestamp, docs/companion.md "
+                        "'Signed commands'): 64 hex digits, a passphrase or @FILE, as --signing-key; unsigned, badly "
+                        "signed and replayed commands are refused and counted [off]")
+    g.add_argument("--command-window", type=float, default=30.0, metavar="S",
+                   help="a signed command's timestamp must be within this many seconds of this computer's clock [30]")
+    g.add_argument("--mqtt-allow-anonymous-commands", action="store_true",
+                   help="obey commands although the broker session is anonymous (no user name): a lab bench only; "
+                        "by default an anonymous companion publishes telemetry and events and refuses every command")
     g.add_argument("--mqtt-ca", default=None, metavar="PATH", help="CA certificate file (turns TLS on)")
     g.add_argument("--mqtt-cert", default=None, metavar="PATH", help="client certificate (with --mqtt-key)")
     g.add_argument("--mqtt-key", default=None, metavar="PATH", help="client private key")
@@ -134,7 +143,15 @@ def config_from_args(a: argparse.Namespace) -> CompanionConfig:
             key = signing_key(a.signing_key)
         except ValueError as e:
             raise ValueError(f"--signing-key: {e}") from None
-    return CompanionConfig(signing_key=key, connect=a.connect, controller=ctl, airframe=a.airframe,
+    command_key = None
+    if a.command_key is not None:
+        try:
+            command_key = signing_key(a.command_key)
+        except ValueError as e:
+            raise ValueError(f"--command-key: {e}") from None
+    return CompanionConfig(signing_key=key, command_key=command_key, command_window_s=a.command_window,
+                           allow_anonymous_commands=a.mqtt_allow_anonymous_commands, connect=a.connect,
+                           controller=ctl, airframe=a.airframe,
                            state_source=a.state_source,
                            target_system=a.target_system, target_component=a.target_component, home=home,
                            rate_hz=a.rate, record=a.record, stats_path=a.stats, mqtt=mqtt,

@@ -11,8 +11,17 @@ from collections.abc import Coroutine
 from dataclasses import replace
 from typing import Any, Protocol
 
+from companion.command_auth import CommandAuth, Refusal
 from companion.command_gate import CommandGate
-from companion.commands import ClearFault, CommandError, Disarm, InjectFault, SetController, parse_command
+from companion.commands import (
+    ClearFault,
+    Command,
+    CommandError,
+    Disarm,
+    InjectFault,
+    SetController,
+    parse_command_fields,
+)
 from companion.config import CompanionConfig
 from companion.lockstep import LockstepResponder
 from companion.mav import mavlink
@@ -48,7 +57,31 @@ class Host(Protocol):
 class CommandDispatch:
     def __init__(self, host: Host) -> None:
         self.host = host
-        self.gate = CommandGate(rate=host.cfg.command_rate, burst=host.cfg.command_burst)
+        cfg = host.cfg
+        self.gate = CommandGate(rate=cfg.command_rate, burst=cfg.command_burst)
+        prefix = cfg.mqtt.topic_prefix if cfg.mqtt is not None else "quadftc"
+        self.auth = CommandAuth(f"{prefix}/{cfg.target_system}/cmd", start_us=time.time_ns() // 1000,
+                                anonymous=cfg.mqtt is None or cfg.mqtt.anonymous,
+                                allow_anonymous=cfg.allow_anonymous_commands, key=cfg.command_key,
+                                window_s=cfg.command_window_s)
+
+    def announce_policy(self) -> None:
+        """At start, once: an anonymous session's commands are all refused; say so, and how to enable them."""
+        if not self.auth.commands_enabled:
+            self.host.event("error", source="mqtt", reason="anonymous",
+                            message="MQTT commands disabled: this companion's broker session is anonymous, so every "
+                                    f"command on {self.auth.topic} will be refused; connect with a user name "
+                                    "(mqtt://USER@host with --mqtt-password-file) or, on a lab bench, pass "
+                                    "--mqtt-allow-anonymous-commands")
+
+    def _intent(self, cmd: Command) -> Refusal | None:
+        """Dangerous commands need the operator's explicit ``"force": true`` (a forced disarm has carried it
+        always; an unforced one goes to the vehicle, which refuses it in the air)."""
+        if isinstance(cmd, InjectFault) and not cmd.force:
+            return Refusal("needs_force", 'refused: inject_fault fails a motor of the vehicle; it needs "force": true')
+        if isinstance(cmd, SetController) and not cmd.force and self.host.flying:
+            return Refusal("needs_force", 'refused: switching the control law in flight needs "force": true')
+        return None
 
     def _refuse(self, message: str, **fields: Any) -> None:
         """A command refused: an ``error`` event while the gate's event bucket allows, else only counted."""
@@ -63,20 +96,25 @@ class CommandDispatch:
         h, gate = self.host, self.gate
         gate.counters.received += 1
         try:
-            cmd, ident = parse_command(payload)
+            cmd, ident, fields = parse_command_fields(payload)
         except CommandError as exc:
             gate.counters.malformed += 1
-            self._refuse(str(exc), payload=payload[:200].decode("utf-8", "replace"))
+            self._refuse(str(exc), reason="malformed", payload=payload[:200].decode("utf-8", "replace"))
             return
         name = type(cmd).__name__
+        refusal = self.auth.check(payload, fields, time.time_ns() // 1000) or self._intent(cmd)
+        if refusal is not None:
+            setattr(gate.counters, refusal.reason, getattr(gate.counters, refusal.reason) + 1)
+            self._refuse(f"{fields['cmd']}: {refusal.message}", reason=refusal.reason, id=ident)
+            return
         if isinstance(cmd, (InjectFault, ClearFault)) and h.params.busy:
             gate.counters.busy += 1
             self._refuse(f"{name}: refused, {h.params.pending} parameter commands are still waiting for the "
-                         "vehicle", id=ident)
+                         "vehicle", reason="busy", id=ident)
             return
         if not gate.admit(time.monotonic()):
             self._refuse(f"{name}: refused, more than {h.cfg.command_rate:g} commands per second (burst "
-                         f"{h.cfg.command_burst:g})", id=ident)
+                         f"{h.cfg.command_burst:g})", reason="rate_limited", id=ident)
             return
         try:
             if isinstance(cmd, InjectFault):

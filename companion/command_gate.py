@@ -1,11 +1,12 @@
 """What stands between ``quadftc/<sysid>/cmd`` and the vehicle, after the broker's own authorisation: a token bucket
 for the commands that act, and a second one for the ``error`` events that refusals produce.
 
-A command that validates (:mod:`companion.commands`) still acts only while the command bucket holds a token
-(``rate`` per second, up to ``burst`` at once); beyond it the command is refused (``rate_limited``). Every refusal
-— malformed, over the rate, the vehicle busy — is counted, and announced by an ``error`` event while the event
-bucket allows; the ones it does not are counted as suppressed and the next event that goes out says how many, so
-a flood costs the broker link a bounded number of events, not one per message.
+A command that validates (:mod:`companion.commands`) and passes :mod:`companion.command_auth` still acts only
+while the command bucket holds a token (``rate`` per second, up to ``burst`` at once); beyond it the command is
+refused (``rate_limited``). Every refusal (malformed, unauthorised, unsigned, replayed, without the ``force`` it
+needs, over the rate, the vehicle busy) is counted under its reason, and announced by an ``error`` event while the
+event bucket allows; the ones it does not are counted as suppressed and the next event that goes out says how
+many, so a flood costs the broker link a bounded number of events, not one per message.
 """
 
 from __future__ import annotations
@@ -39,6 +40,14 @@ class CommandCounters:
     malformed: int = 0  # too long, too deeply nested, not JSON, not a known command, bad fields
     rate_limited: int = 0
     busy: int = 0  # a parameter command while too many are still waiting for the vehicle's confirmation
+    # companion.command_auth's refusals, by reason
+    anonymous: int = 0  # the companion's broker session is anonymous (no --mqtt-allow-anonymous-commands)
+    unsigned: int = 0  # --command-key given, the command not signed
+    bad_signature: int = 0  # signed with another key or for another topic, changed after signing, no integer ts
+    stale: int = 0  # ts outside the window around this computer's clock
+    replayed: int = 0  # ts not after the sender's last command (or before this process started)
+    too_many_senders: int = 0
+    needs_force: int = 0  # inject_fault, or set_controller in flight, without "force": true
     error_events: int = 0
     suppressed_events: int = 0
 

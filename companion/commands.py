@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from mavframe.command_signature import SIGNATURE_FIELDS
 from quadlaws.registry import get_law, law_names
 from quadrotor.fault import FAULT_KIND_BY_CODE
 
@@ -34,6 +35,7 @@ class InjectFault:
     kind: str = "hard-over"
     ramp_s: float = 0.0  # the fault develops over this long (SIM_FAULT_RAMP)
     level: float = 0.0  # kind stuck: the speed it turns at, fraction of w2max (SIM_FAULT_LEVEL)
+    force: bool = False  # the operator's explicit intent: a fault is never injected without it
 
 
 @dataclass(frozen=True)
@@ -45,6 +47,7 @@ class ClearFault:
 class SetController:
     law: str
     pid_preset: str | None = None
+    force: bool = False  # the operator's explicit intent: needed to switch the law in flight
 
 
 @dataclass(frozen=True)
@@ -65,7 +68,7 @@ def _number(d: dict[str, Any], key: str, lo: float, hi: float) -> float:
 
 
 def _only(d: dict[str, Any], allowed: set[str]) -> None:
-    extra = sorted(set(d) - allowed - {"cmd", "id"})
+    extra = sorted(set(d) - allowed - {"cmd", "id"} - SIGNATURE_FIELDS)  # the signature is companion.command_auth's
     if extra:
         raise CommandError(f"unknown field(s) {', '.join(extra)} for {d['cmd']!r}; allowed: "
                            f"{', '.join(sorted(allowed)) or 'none'}")
@@ -73,6 +76,12 @@ def _only(d: dict[str, Any], allowed: set[str]) -> None:
 
 def parse_command(payload: bytes | str) -> tuple[Command, object]:
     """(command, the request's optional ``id``, echoed in the answer event)."""
+    cmd, ident, _ = parse_command_fields(payload)
+    return cmd, ident
+
+
+def parse_command_fields(payload: bytes | str) -> tuple[Command, object, dict[str, Any]]:
+    """As :func:`parse_command`, with the JSON object too (its signature fields are checked by the caller)."""
     if isinstance(payload, str):
         payload = payload.encode("utf-8", "surrogatepass")
     if len(payload) > MAX_PAYLOAD:
@@ -90,12 +99,17 @@ def parse_command(payload: bytes | str) -> tuple[Command, object]:
         raise CommandError(f"command is not valid JSON: {exc}") from None
     if not isinstance(d, dict):
         raise CommandError(f"command must be a JSON object, got {type(d).__name__}")
+    cmd, ident = _command(d)
+    return cmd, ident, d
+
+
+def _command(d: dict[str, Any]) -> tuple[Command, object]:
     cmd = d.get("cmd")
     if cmd not in COMMANDS:
         raise CommandError(f"cmd = {cmd!r} is not known; allowed: {', '.join(COMMANDS)}")
     ident = d.get("id")
     if cmd == "inject_fault":
-        _only(d, {"motor", "gamma", "onset_s", "kind", "ramp_s", "level"})
+        _only(d, {"motor", "gamma", "onset_s", "kind", "ramp_s", "level", "force"})
         for key in ("motor", "gamma"):
             if key not in d:
                 raise CommandError(f"inject_fault needs {key!r}")
@@ -109,12 +123,12 @@ def parse_command(payload: bytes | str) -> tuple[Command, object]:
             raise CommandError(f"kind = {kind!r} is not known; allowed: {', '.join(FAULT_KINDS)}")
         ramp = _number(d, "ramp_s", 0.0, 1e6) if d.get("ramp_s") is not None else 0.0
         level = _number(d, "level", 0.0, 1.0) if d.get("level") is not None else 0.0
-        return InjectFault(m, gamma, onset, kind, ramp, level), ident
+        return InjectFault(m, gamma, onset, kind, ramp, level, _force(d)), ident
     if cmd == "clear_fault":
         _only(d, set())
         return ClearFault(), ident
     if cmd == "set_controller":
-        _only(d, {"law", "pid_preset"})
+        _only(d, {"law", "pid_preset", "force"})
         law = d.get("law")
         # Registered laws only: a file path from the broker would let any client run code on the companion.
         if not isinstance(law, str) or law not in law_names():
@@ -126,9 +140,13 @@ def parse_command(payload: bytes | str) -> tuple[Command, object]:
         preset = d.get("pid_preset")
         if preset is not None and not isinstance(preset, str):
             raise CommandError(f"pid_preset = {preset!r} must be a string")
-        return SetController(law, preset), ident
+        return SetController(law, preset, _force(d)), ident
     _only(d, {"force"})
+    return Disarm(_force(d)), ident
+
+
+def _force(d: dict[str, Any]) -> bool:
     force = d.get("force", False)
     if not isinstance(force, bool):
         raise CommandError(f"force = {force!r} must be true or false")
-    return Disarm(force), ident
+    return force

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from companion.command_auth import DEFAULT_WINDOW_S
 from companion.mqtt_bridge import MqttConfig
 from quadlaws.controller import ControllerConfig
 from quadrotor.geodetic import Home
@@ -35,6 +36,9 @@ class CompanionConfig:
     signing_key: bytes | None = None  # MAVLink 2 signing on the vehicle link (the plant's --companion-signing-key)
     command_rate: float = 10.0  # MQTT commands that act: per second, sustained (token bucket)
     command_burst: float = 20.0  # and at most this many at once
+    command_key: bytes | None = None  # MQTT commands must be signed with it (mavframe.command_signature)
+    command_window_s: float = DEFAULT_WINDOW_S  # a signed command's ts within +-this of our clock
+    allow_anonymous_commands: bool = False  # an anonymous broker session's commands are refused unless this is set
     # Lockstep: after an answer, read the socket without sleeping for this long (see MavLink.poll_until); 0 = never.
     # Only while states follow answers that fast, so a real-time flight (a state every period) never polls.
     poll_s: float = 0.002
@@ -61,6 +65,11 @@ class CompanionConfig:
                                        "[0.01, 1000]")
         if not (math.isfinite(self.command_burst) and 1.0 <= self.command_burst <= 1000.0):
             raise CompanionConfigError(f"command burst {self.command_burst!r} is out of range; allowed [1, 1000]")
+        if not (math.isfinite(self.command_window_s) and 0.1 <= self.command_window_s <= 3600.0):
+            raise CompanionConfigError(f"command window {self.command_window_s!r} s is out of range; allowed "
+                                       "[0.1, 3600]")
+        if self.command_key is not None and len(self.command_key) != 32:
+            raise CompanionConfigError("command key must be 32 bytes (companion --command-key parses its forms)")
         if not (math.isfinite(self.poll_s) and 0.0 <= self.poll_s <= 0.1):
             raise CompanionConfigError(f"poll time {self.poll_s * 1e3!r} ms is out of range; allowed [0, 100]")
 

@@ -146,6 +146,7 @@ class Companion:
                 self.mission.attach(self.link.send, self.cfg.target_system, self.cfg.target_component)
                 if self.cfg.mqtt is not None:
                     self.mqtt = MqttBridge(self.cfg.mqtt, self.cfg.target_system, self.commands.on_command)
+                    self.commands.announce_policy()
                 log.info("companion on %s (%s, %s state, %g Hz), waiting for system %d", self.cfg.connect,
                          self.cfg.controller.law, self.cfg.state_source, self.cfg.rate_hz, self.cfg.target_system)
                 async with asyncio.TaskGroup() as tg:

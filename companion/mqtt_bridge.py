@@ -98,6 +98,12 @@ class MqttConfig:
                    username=unquote(parts.username) if parts.username else None,
                    password=password, tls=secure, **tls)
 
+    @property
+    def anonymous(self) -> bool:
+        """The session names no one: no user name and no client certificate (Mosquitto can take either as the
+        identity its ACL applies to)."""
+        return self.username is None and self.cert_file is None
+
     def tls_context(self) -> ssl.SSLContext | None:
         if not self.tls:
             return None

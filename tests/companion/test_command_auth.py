@@ -1,0 +1,103 @@
+"""Signed MQTT commands without sockets: the signed form against an HMAC computed by openssl, and the companion's
+checks (anonymous session, unsigned, bad signature, stale, replayed, the sender table's bound) one by one."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from companion.command_auth import CommandAuth
+from companion.commands import CommandError, InjectFault, SetController, parse_command, parse_command_fields
+from mavframe import signing_key
+from mavframe.command_signature import sign_body, signature_valid, signed_command, split_signature
+
+KEY = bytes(range(32))
+TOPIC = "quadftc/1/cmd"
+BODY = b'{"cmd":"disarm","force":true,"ts":1766400000000000,"sender":"ground"}'
+# printf 'quadftc/1/cmd\n<BODY>' | openssl dgst -sha256 -mac HMAC -macopt hexkey:000102...1f
+OPENSSL_MAC = "b53927d5355aa3732c3de02da9fe205f4bad16538dbd8418b23fe6dde363ccfd"
+T0 = 1_766_400_000_000_000  # microseconds since the epoch
+
+
+def test_the_signed_form_is_the_documented_one():
+    signed = sign_body(KEY, TOPIC, BODY)
+    assert signed == BODY[:-1] + b',"sig":"' + OPENSSL_MAC.encode() + b'"}'
+    assert split_signature(signed) == (BODY, bytes.fromhex(OPENSSL_MAC))
+    assert signature_valid(KEY, TOPIC, signed)
+    # the same command from the helper, fields in the order given, then ts and sender
+    assert signed_command(KEY, TOPIC, {"cmd": "disarm", "force": True}, T0, "ground") == signed
+    # the key forms of --signing-key: 64 hex digits are the key itself
+    assert signing_key(KEY.hex()) == KEY
+    # the topic is signed: the same bytes are not valid for vehicle 2
+    assert not signature_valid(KEY, "quadftc/2/cmd", signed)
+    with pytest.raises(ValueError, match="signer sets"):
+        signed_command(KEY, TOPIC, {"cmd": "disarm", "ts": 1}, T0)
+
+
+def _auth(**kw) -> CommandAuth:
+    return CommandAuth(TOPIC, start_us=T0 - 10_000_000, key=KEY, **kw)
+
+
+def _check(auth: CommandAuth, payload: bytes, now_us: int = T0) -> str | None:
+    _, _, fields = parse_command_fields(payload)
+    r = auth.check(payload, fields, now_us)
+    return None if r is None else r.reason
+
+
+def test_unsigned_tampered_stale_and_replayed_commands_are_refused():
+    auth = _auth()
+    good = signed_command(KEY, TOPIC, {"cmd": "clear_fault"}, T0, "a")
+    assert _check(auth, good) is None
+    assert _check(auth, good) == "replayed"  # the same bytes again
+    assert _check(auth, b'{"cmd":"clear_fault"}') == "unsigned"
+    # changed after signing: force false -> true
+    tampered = signed_command(KEY, TOPIC, {"cmd": "disarm", "force": False}, T0 + 1, "a").replace(b"false", b"true")
+    assert _check(auth, tampered) == "bad_signature"
+    other_key = signed_command(bytes(32), TOPIC, {"cmd": "clear_fault"}, T0 + 2, "a")
+    assert _check(auth, other_key) == "bad_signature"
+    # a "sig" that is not the last member is not the signed form
+    moved = b'{"sig":"' + b"0" * 64 + b'","cmd":"clear_fault","ts":1}'
+    assert _check(auth, moved) == "bad_signature"
+    # ts: outside +-30 s of the clock; before this process started; not after the sender's last
+    assert _check(auth, signed_command(KEY, TOPIC, {"cmd": "clear_fault"}, T0 + 30_000_001, "b")) == "stale"
+    assert _check(auth, signed_command(KEY, TOPIC, {"cmd": "clear_fault"}, T0 - 30_000_001, "b")) == "stale"
+    assert _check(auth, signed_command(KEY, TOPIC, {"cmd": "clear_fault"}, T0 - 10_000_000, "b")) == "replayed"
+    assert _check(auth, signed_command(KEY, TOPIC, {"cmd": "clear_fault"}, T0 - 1, "a")) == "replayed"
+    assert _check(auth, signed_command(KEY, TOPIC, {"cmd": "clear_fault"}, T0 + 5, "a")) is None
+    # senders are separate streams: b's first command may be older than a's last
+    assert _check(auth, signed_command(KEY, TOPIC, {"cmd": "clear_fault"}, T0 - 5, "b")) is None
+    # a signed body without an integer ts
+    assert _check(auth, sign_body(KEY, TOPIC, b'{"cmd":"clear_fault","ts":"now"}')) == "bad_signature"
+    assert auth.last_ts == {"a": T0 + 5, "b": T0 - 5}
+
+
+def test_the_sender_table_is_bounded_and_forgets_only_senders_out_of_the_window():
+    auth = _auth(max_senders=2)
+    assert _check(auth, signed_command(KEY, TOPIC, {"cmd": "clear_fault"}, T0, "a")) is None
+    assert _check(auth, signed_command(KEY, TOPIC, {"cmd": "clear_fault"}, T0, "b")) is None
+    assert _check(auth, signed_command(KEY, TOPIC, {"cmd": "clear_fault"}, T0, "c")) == "too_many_senders"
+    # 31 s later a and b have left the window: c takes a place; a replay of a's old command is stale, not new
+    later = T0 + 31_000_000
+    assert _check(auth, signed_command(KEY, TOPIC, {"cmd": "clear_fault"}, T0, "a"), later) == "stale"
+    assert _check(auth, signed_command(KEY, TOPIC, {"cmd": "clear_fault"}, later, "c"), later) is None
+    assert set(auth.last_ts) == {"c"}
+
+
+def test_an_anonymous_session_refuses_every_command_unless_allowed():
+    payload = signed_command(KEY, TOPIC, {"cmd": "clear_fault"}, T0)
+    assert _check(_auth(anonymous=True), payload) == "anonymous"  # signed or not
+    assert _check(CommandAuth(TOPIC, T0, anonymous=True), b'{"cmd":"clear_fault"}') == "anonymous"
+    assert _check(CommandAuth(TOPIC, T0, anonymous=True, allow_anonymous=True), b'{"cmd":"clear_fault"}') is None
+    # without a key, an authenticated session's unsigned commands pass this check (the broker's ACL decides)
+    assert _check(CommandAuth(TOPIC, T0), b'{"cmd":"clear_fault"}') is None
+
+
+def test_force_is_parsed_for_the_dangerous_commands():
+    assert parse_command('{"cmd":"inject_fault","motor":1,"gamma":0.3,"force":true}')[0] == \
+        InjectFault(1, 0.3, None, force=True)
+    assert parse_command('{"cmd":"set_controller","law":"pid","force":true}')[0] == SetController("pid", None, True)
+    with pytest.raises(CommandError, match="must be true or false"):
+        parse_command('{"cmd":"set_controller","law":"pid","force":1}')
+    # the signature's fields are not the command's: no "unknown field"
+    assert parse_command(json.dumps({"cmd": "clear_fault", "ts": 1, "sender": "x", "sig": "00"}))[0] is not None
