@@ -21,6 +21,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("quadftc.cli.demo", "the main job: when the fault bites and what each law does, three comparisons"),
     "laws": ("quadftc.cli.laws", "the registered control laws: source, kind, output and gains schema"),
     "relay": ("quadftc.cli.relay", "a seeded lossy UDP relay (drop, duplicate, delay, reorder)"),
+    "command": ("quadftc.cli.command", "send one MQTT command to a companion, signed with its --command-key"),
 }
 
 

@@ -25,13 +25,15 @@ TELEMETRY_KEYS = {"t", "t_us", "wall_time", "position", "velocity", "attitude", 
 
 
 ONSET_S = 30.0  # the injected fault's onset, mission seconds
+# these flights' broker is anonymous: a lab bench, where the companion obeys commands only when told to
+ANON = "--mqtt-allow-anonymous-commands"
 
 
 def test_telemetry_commands_fault_and_a_broker_restart_leave_the_flight_bit_identical(procs):
     port = free_tcp_port()
     broker = procs.mosquitto(port)  # raises (the test fails) if Mosquitto cannot start
     sub = Subscriber(port)
-    f = start_flight(procs, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}"))
+    f = start_flight(procs, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}", ANON))
     try:
         sub.wait(lambda: sub.of("/telemetry"), 15.0, "telemetry before the flight")
         # the companion read the vehicle's fault parameters at connection: no fault yet
@@ -47,7 +49,7 @@ def test_telemetry_commands_fault_and_a_broker_restart_leave_the_flight_bit_iden
         # onset well after the command: lockstep outruns the wall clock (30x: ~1 s of wall time to the onset), and
         # the confirmation takes wall time
         sub.publish("quadftc/1/cmd", json.dumps({"cmd": "inject_fault", "motor": 1, "gamma": 0.3, "onset_s": ONSET_S,
-                                                 "id": "f1"}))
+                                                 "id": "f1", "force": True}))
         done = sub.wait(lambda: sub.events("fault_injected"), 10.0, "fault_injected")[0]
         assert done["id"] == "f1" and done["t"] < ONSET_S  # confirmed by the plant before the onset
         assert done["params"]["SIM_FAULT_MOT"] == 1.0 and done["params"]["SIM_FAULT_GAMMA"] == float(np.float32(0.3))
@@ -104,12 +106,12 @@ def test_controller_switch_in_flight_is_bumpless_and_disarm_commands_reach_the_p
     port = free_tcp_port()
     procs.mosquitto(port)
     sub = Subscriber(port)
-    f = start_flight(procs, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}"))
+    f = start_flight(procs, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}", ANON))
     try:
         sub.wait(lambda: sub.of("/telemetry"), 15.0, "telemetry")
         f.start_mission()
         f.fly_until(12.0)
-        sub.publish("quadftc/1/cmd", json.dumps({"cmd": "set_controller", "law": "pid"}))
+        sub.publish("quadftc/1/cmd", json.dumps({"cmd": "set_controller", "law": "pid", "force": True}))
         ev = sub.wait(lambda: sub.events("controller_switched"), 10.0, "controller_switched")[0]
         assert ev["in_flight"] and ev["law"] == "pid" and ev["previous"] == "cismc"
         f.fly_until(30.0)
@@ -151,12 +153,13 @@ def test_fault_onset_and_crash_reach_mqtt_as_events(procs):
     procs.mosquitto(port)
     sub = Subscriber(port)
     items = items_from_points([(0, 0, 0, 0), (5, 0, 0, 1.5), (10, 0, 0, 1.5)], Home())
-    f = start_flight(procs, items, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}"))
+    f = start_flight(procs, items, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}", ANON))
     try:
         sub.wait(lambda: sub.of("/telemetry"), 15.0, "telemetry")
         f.start_mission()
         f.fly_until(1.0)
-        sub.publish("quadftc/1/cmd", json.dumps({"cmd": "inject_fault", "motor": 1, "gamma": 1.0, "onset_s": 3.0}))
+        sub.publish("quadftc/1/cmd", json.dumps({"cmd": "inject_fault", "motor": 1, "gamma": 1.0, "onset_s": 3.0,
+                                                 "force": True}))
         onset = sub.wait(lambda: sub.events("fault_onset"), 20.0, "fault_onset")[0]
         assert "motor 1 hard-over gamma 1" in onset["text"]
         crash = sub.wait(lambda: sub.events("crash"), 20.0, "crash")[0]
