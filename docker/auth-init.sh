@@ -2,7 +2,8 @@
 # The stack's credentials, made at its first start and kept in two volumes (nothing secret is in the repository):
 #   broker-auth: passwd (Mosquitto's password file: users companion, operator, viewer), operator.pass, viewer.pass
 #   secrets:     companion.pass (the companion's MQTT password), link.key (the MAVLink 2 signing key of the
-#                plant-companion link, 64 hex digits)
+#                plant-companion link, 64 hex digits), command.key (the key MQTT commands are signed with, the
+#                companion's --command-key and quadftc command's, 64 hex digits)
 # Run by the compose broker before Mosquitto starts (its image has mosquitto_passwd); AUTH_DIR and SECRETS_DIR say
 # where the two volumes are mounted. What exists is kept, so a restart or a second `up` finds the same
 # credentials; `down --volumes` deletes them. MQTT_OPERATOR_PASSWORD / MQTT_VIEWER_PASSWORD
@@ -50,5 +51,13 @@ if [ ! -s "$SECRETS/link.key" ]; then
 else
     echo "auth: MAVLink signing key kept"
 fi
+if [ ! -s "$SECRETS/command.key" ]; then
+    random_hex 32 > "$SECRETS/command.key.new"
+    echo >> "$SECRETS/command.key.new"
+    mv "$SECRETS/command.key.new" "$SECRETS/command.key"
+    echo "auth: MQTT command signing key created"
+else
+    echo "auth: MQTT command signing key kept"
+fi
 # the quadftc services run as any uid (QUADFTC_USER): they must be able to read their secrets
-chmod 0644 "$SECRETS/companion.pass" "$SECRETS/link.key"
+chmod 0644 "$SECRETS/companion.pass" "$SECRETS/link.key" "$SECRETS/command.key"

@@ -7,9 +7,12 @@
 #   docker compose -f docker/docker-compose.yml -p quadftc down --volumes      # also deletes the flights volume
 #
 # Secured by default: at its first start the broker makes the MQTT users (companion, operator, viewer) and the
-# MAVLink signing key of the plant-companion link (docker/auth-init.sh) into the broker-auth and secrets volumes;
-# it refuses anonymous clients and applies docker/mosquitto.acl; plant and companion sign their link. An operator's password:
+# MAVLink signing key of the plant-companion link and the key MQTT commands are signed with (docker/auth-init.sh)
+# into the broker-auth and secrets volumes; it refuses anonymous clients and applies docker/mosquitto.acl; plant and
+# companion sign their link; the companion obeys only commands signed with the command key. An operator's password
+# and the command key:
 #   docker compose -f docker/docker-compose.yml -p quadftc exec broker cat /mosquitto/auth/operator.pass
+#   docker compose -f docker/docker-compose.yml -p quadftc exec broker cat /secrets/command.key
 #
 # Compose Specification (no `version:` key): read by `docker compose` (v2) and by `docker-compose` 1.29+.
 # Links as in PX4 SITL: the plant sends to the companion on UDP 14540 and to the ground station on UDP 14550
@@ -53,7 +56,7 @@ services:
       - secrets:/secrets
     # healthy once the secrets the companion and the plant read exist
     healthcheck:
-      test: ["CMD-SHELL", "test -s /secrets/link.key && test -s /secrets/companion.pass"]
+      test: ["CMD-SHELL", "test -s /secrets/link.key && test -s /secrets/command.key && test -s /secrets/companion.pass"]
       interval: 1s
       timeout: 5s
       retries: 60
@@ -77,6 +80,7 @@ services:
         --mqtt mqtt://companion@broker:1883
         --mqtt-password-file /secrets/companion.pass
         --signing-key @/secrets/link.key
+        --command-key @/secrets/command.key
         --record /flights/${FLIGHT:-flight}/records/companion.csv
         ${COMPANION_ARGS:-}
     volumes:
