@@ -101,3 +101,33 @@ def test_force_is_parsed_for_the_dangerous_commands():
         parse_command('{"cmd":"set_controller","law":"pid","force":1}')
     # the signature's fields are not the command's: no "unknown field"
     assert parse_command(json.dumps({"cmd": "clear_fault", "ts": 1, "sender": "x", "sig": "00"}))[0] is not None
+
+
+def test_the_ground_signer_never_repeats_a_timestamp(monkeypatch):
+    from quadftc.ground import mqtt_command
+
+    monkeypatch.setattr(mqtt_command.time, "time_ns", lambda: T0 * 1000)  # a clock that stands still
+    signer = mqtt_command.Signer(KEY, "ground")
+    auth = _auth()
+    for i in range(3):
+        payload = signer.sign(TOPIC, {"cmd": "clear_fault", "id": i})
+        assert json.loads(payload)["ts"] == T0 + i
+        assert _check(auth, payload, T0) is None
+
+
+@pytest.mark.parametrize(("argv", "names"), [
+    (["--mqtt", "ftp://broker", '{"cmd":"clear_fault"}'], "--mqtt"),
+    (["--mqtt", "mqtt://localhost", "{not json"], "COMMAND is not JSON"),
+    (["--mqtt", "mqtt://localhost", '["disarm"]'], 'with "cmd"'),
+    (["--mqtt", "mqtt://localhost", "--command-key", "@/nonexistent/key", '{"cmd":"clear_fault"}'],
+     "--command-key: signing key file"),
+    (["--mqtt", "mqtt://localhost", "--command-key", "k", '{"cmd":"clear_fault","ts":1}'], "signer sets"),
+    (["--mqtt", "mqtt://localhost", "--mqtt-password-file", "/nonexistent/pw", '{"cmd":"clear_fault"}'],
+     "--mqtt-password-file"),
+])
+def test_quadftc_command_refuses_bad_invocations_with_one_line(argv, names, capsys):
+    from quadftc.cli import main
+
+    assert main(["command", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("quadftc command: ") and names in err[0], err

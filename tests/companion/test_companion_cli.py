@@ -17,6 +17,8 @@ BAD = {
     ("--poll", "-1"): "poll time -1.0 ms is out of range; allowed [0, 100]",
     ("--aftc-config", "/nonexistent/aftc.yaml"): "aftc file '/nonexistent/aftc.yaml' does not exist",
     ("--signing-key", "@/nonexistent/key"): "--signing-key: signing key file '/nonexistent/key' cannot be read",
+    ("--command-key", "@/nonexistent/key"): "--command-key: signing key file '/nonexistent/key' cannot be read",
+    ("--command-window", "0"): "--command-window: command window 0.0 s is out of range; allowed [0.1, 3600]",
 }
 
 
