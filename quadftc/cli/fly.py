@@ -40,6 +40,12 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
                    help="give up when the flight has taken S wall seconds [2 x duration + 60]")
     g.add_argument("--mqtt", default=None, metavar="URL",
                    help="the companion's MQTT broker, e.g. mqtt://127.0.0.1:1883 (telemetry on quadftc/1/...)")
+    g.add_argument("--command-key", default=None, metavar="KEY",
+                   help="the companion fly starts obeys only MQTT commands signed with this key (64 hex digits, a "
+                        "passphrase or @FILE; sign with quadftc command --command-key) [off]")
+    g.add_argument("--mqtt-allow-anonymous-commands", action="store_true",
+                   help="the companion fly starts obeys MQTT commands although its broker session is anonymous (a "
+                        "lab bench; by default it refuses them)")
     g.add_argument("--signing-key", default=None, metavar="KEY",
                    help="MAVLink 2 signing on the link between the plant and the companion fly starts (64 hex "
                         "digits, a passphrase or @FILE): the plant's --companion-signing-key, the companion's "
@@ -123,11 +129,28 @@ def fly_options(args: argparse.Namespace, out: Path, label: str = "fly"):  # -> 
             signing_key(args.signing_key)
         except ValueError as e:
             raise ScenarioError(f"--signing-key: {e}") from None
+    mqtt_flags: list[str] = []
+    if args.command_key is not None or args.mqtt_allow_anonymous_commands:
+        if args.connect or not args.mqtt:
+            raise ScenarioError("--command-key and --mqtt-allow-anonymous-commands go to the companion fly starts "
+                                "with --mqtt (with --connect, give them to that companion)")
+        if args.command_key is not None:
+            from mavframe import signing_key
+
+            try:
+                signing_key(args.command_key)
+            except ValueError as e:
+                raise ScenarioError(f"--command-key: {e}") from None
+            key = args.command_key  # a key file's path as the companion, which may run elsewhere, finds it
+            key = f"@{Path(key.strip()[1:]).resolve()}" if key.strip().startswith("@") else key
+            mqtt_flags.append(f"--command-key={key}")
+        if args.mqtt_allow_anonymous_commands:
+            mqtt_flags.append("--mqtt-allow-anonymous-commands")
     return FlyOptions(out=out, realtime=args.realtime, connect=args.connect, plant_record=args.plant_record,
                       companion_record=args.companion_record, heartbeat_timeout_s=args.heartbeat_timeout,
                       wall_timeout_s=args.wall_timeout, end_action=args.end_action, plots=not args.no_plots,
                       progress=not args.no_progress, mqtt=args.mqtt, log_level=args.log_level, label=label,
-                      signing_key=args.signing_key)
+                      signing_key=args.signing_key, companion_mqtt_flags=tuple(mqtt_flags))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -61,6 +61,7 @@ class FlyOptions:
     progress: bool = True
     mqtt: str | None = None  # passed to the companion
     signing_key: str | None = None  # MAVLink 2 signing of the companion link, as given (hex, passphrase, @FILE)
+    companion_mqtt_flags: tuple[str, ...] = ()  # who the companion obeys on MQTT (--command-key, anonymous)
     log_level: str = "INFO"
     label: str = "fly"
 
@@ -163,8 +164,9 @@ class FlightRunner:
         o = self.opts
         self.children.start("plant", "sitl_plant", plant_args(self.sc, self.gcs.local_port, cport, self.out,
                                                                o.realtime, o.log_level, o.signing_key))
-        self.children.start("companion", "companion", companion_args(self.sc, cport, self.out, o.mqtt,
-                                                                     o.log_level, o.signing_key))
+        self.children.start("companion", "companion", [*companion_args(self.sc, cport, self.out, o.mqtt,
+                                                                       o.log_level, o.signing_key),
+                                                        *o.companion_mqtt_flags])
 
     def _fly(self, items: list[MissionItem]) -> None:
         from quadftc.ground.mission_client import MissionClient, MissionProtocolError, ProtocolTimeouts

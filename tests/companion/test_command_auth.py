@@ -131,3 +131,25 @@ def test_quadftc_command_refuses_bad_invocations_with_one_line(argv, names, caps
     assert main(["command", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("quadftc command: ") and names in err[0], err
+
+
+def test_quadftc_fly_hands_its_companion_the_command_flags(tmp_path, monkeypatch):
+    import argparse
+
+    from quadftc.cli.fly import add_arguments, fly_options
+    from quadftc.lab.scenario import ScenarioError
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "command.key").write_text(KEY.hex() + "\n")
+    args = p.parse_args(["--mqtt", "mqtt://127.0.0.1:1883", "--command-key", "@command.key",
+                         "--mqtt-allow-anonymous-commands"])
+    flags = fly_options(args, tmp_path / "out").companion_mqtt_flags
+    # the key file by its absolute path: the companion may run in another directory
+    assert flags == (f"--command-key=@{tmp_path / 'command.key'}", "--mqtt-allow-anonymous-commands")
+    assert fly_options(p.parse_args(["--mqtt", "mqtt://h"]), tmp_path / "out").companion_mqtt_flags == ()
+    with pytest.raises(ScenarioError, match="go to the companion fly starts"):
+        fly_options(p.parse_args(["--command-key", "k"]), tmp_path / "out")  # no --mqtt
+    with pytest.raises(ScenarioError, match="--command-key: signing key file"):
+        fly_options(p.parse_args(["--mqtt", "mqtt://h", "--command-key", "@missing"]), tmp_path / "out")
