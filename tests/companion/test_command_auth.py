@@ -1,9 +1,12 @@
 """Signed MQTT commands without sockets: the signed form against an HMAC computed by openssl, and the companion's
-checks (anonymous session, unsigned, bad signature, stale, replayed, the sender table's bound) one by one."""
+checks (anonymous session, unsigned, bad signature, stale, replayed, the sender table's bound) one by one; the
+ground's signer and command line; who may publish commands in docker/mosquitto.acl."""
 
 from __future__ import annotations
 
 import json
+import re
+from pathlib import Path
 
 import pytest
 
@@ -153,3 +156,21 @@ def test_quadftc_fly_hands_its_companion_the_command_flags(tmp_path, monkeypatch
         fly_options(p.parse_args(["--command-key", "k"]), tmp_path / "out")  # no --mqtt
     with pytest.raises(ScenarioError, match="--command-key: signing key file"):
         fly_options(p.parse_args(["--mqtt", "mqtt://h", "--command-key", "@missing"]), tmp_path / "out")
+
+
+def test_only_the_operator_may_publish_commands_in_the_acl():
+    """docker/mosquitto.acl: the users that may write quadftc/<id>/cmd; no rule outside a user block (those would
+    apply to anonymous clients) and no pattern rules."""
+    writers, user = set(), None
+    for raw in (Path(__file__).resolve().parents[2] / "docker" / "mosquitto.acl").read_text().splitlines():
+        line = raw.split("#", 1)[0].split()
+        if not line:
+            continue
+        if line[0] == "user":
+            user = line[1]
+            continue
+        assert line[0] == "topic" and user is not None, raw
+        access, pattern = (line[1], line[2]) if len(line) == 3 else ("readwrite", line[1])
+        if access in ("write", "readwrite") and re.fullmatch(r"(quadftc|\+|#)/(\+|#|1)(/(cmd|#|\+))?|#", pattern):
+            writers.add(user)
+    assert writers == {"operator"}

@@ -85,24 +85,6 @@ def test_an_anonymous_session_obeys_no_command_and_the_flight_is_unchanged(procs
     np.testing.assert_array_equal(rec[:, 13:17], w2s)
 
 
-def test_only_the_operator_may_publish_commands_in_the_acl():
-    """docker/mosquitto.acl: the users that may write quadftc/<id>/cmd; no rule outside a user block (those would
-    apply to anonymous clients) and no pattern rules."""
-    writers, user = set(), None
-    for raw in (REPO / "docker" / "mosquitto.acl").read_text().splitlines():
-        line = raw.split("#", 1)[0].split()
-        if not line:
-            continue
-        if line[0] == "user":
-            user = line[1]
-            continue
-        assert line[0] == "topic" and user is not None, raw
-        access, pattern = (line[1], line[2]) if len(line) == 3 else ("readwrite", line[1])
-        if access in ("write", "readwrite") and re.fullmatch(r"(quadftc|\+|#)/(\+|#|1)(/(cmd|#|\+))?|#", pattern):
-            writers.add(user)
-    assert writers == {"operator"}
-
-
 def _compose_companion_flags(port: int, secrets: Path) -> list[str]:
     """The compose companion's flags as the compose file has them (defaults of its ${VAR:-default}), pointed at
     this test's broker and secrets; the link, record and stats are the test harness's."""
