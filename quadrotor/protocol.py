@@ -72,3 +72,5 @@ class VehicleEvent(enum.IntEnum):
     MISSION_REJECTED = 6
     MISSION_COMPLETE = 7  # the last item is reached
     STORAGE_FAILED = 8  # a record or tlog of the vehicle could not be written on (the flight goes on)
+    GEOFENCE_BREACH = 9  # the vehicle left the geofence (GF_ACTION acts)
+    GEOFENCE_CLEARED = 10  # back inside the geofence

@@ -37,6 +37,7 @@ from sitl_plant.failsafe import Failsafe
 from sitl_plant.flight_modes import FlightModes, NavState
 from sitl_plant.ftp import FtpServer
 from sitl_plant.ftp_files import Output, PlantFiles, param_entries
+from sitl_plant.geofence_monitor import GeofenceMonitor
 from sitl_plant.lifecycle import Lifecycle
 from sitl_plant.links import Link
 from sitl_plant.lockstep import LockstepCounters, StatePacker, clamp_controls
@@ -121,6 +122,7 @@ class Autopilot:
         self.counters = LockstepCounters()
         self.modes = FlightModes(self)  # the flight mode and the set-point it flies
         self.life = Lifecycle(self)  # arming, a flight's start and end, how the last one ended
+        self.geofence = GeofenceMonitor.attach(self)  # the fence and rally plans, the breach check, RTL's target
         self.clamp_reported = False
         self.boot = BootClock(time.monotonic())
         self._w2_cmd = np.zeros(4)
@@ -315,6 +317,7 @@ class Autopilot:
         if v.crashed and not self.modes.touchdown():
             self.life.crashed()
         elif self.running:
+            self.geofence.check()
             self.modes.navigate()
         self._run_streams(now)
 

@@ -40,6 +40,10 @@ class NavState(IntEnum):
     LAND = PX4_SUB_AUTO_LAND
 
 
+class ReturnDestination(Protocol):
+    def rtl_destination(self, pos: np.ndarray) -> np.ndarray: ...  # home, or a rally point (RTL_TYPE)
+
+
 class FlightHost(Protocol):
     vehicle: Vehicle
     params: Params
@@ -48,6 +52,7 @@ class FlightHost(Protocol):
     running: bool  # a flight was started and the vehicle steps
     armed: bool
     home_enu: np.ndarray
+    geofence: ReturnDestination  # sitl_plant/geofence_monitor.py
 
     def statustext(self, severity: int, text: str, to: Any = None, event: VehicleEvent | None = None) -> None: ...
     def refuse(self, text: str) -> None: ...  # a STATUSTEXT to the request's sender only, rate-limited
@@ -126,7 +131,7 @@ class FlightModes:
         elif mode == NavState.LAND:
             self.phase = nav.land(t, pos, yaw, p["MPC_LAND_SPEED"])
         elif mode == NavState.RTL:
-            home = self.host.home_enu
+            home = self.host.geofence.rtl_destination(pos)  # home without rally points
             self.phase = nav.rtl(t, pos, yaw, home, home[2] + p["RTL_RETURN_ALT"], p["MPC_Z_V_AUTO_UP"],
                                  p["MPC_XY_CRUISE"], p["MPC_LAND_SPEED"])
         elif mode == NavState.TAKEOFF:

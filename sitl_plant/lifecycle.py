@@ -255,6 +255,19 @@ class Lifecycle:
             h.statustext(mav.MAV_SEVERITY_EMERGENCY, f"crash: {reason} at t={t:.3f}", event=VehicleEvent.CRASH)
         h.broadcast(h.builders.heartbeat())
 
+    def terminate(self, reason: str) -> None:
+        """Flight termination (GF_ACTION 4, PX4's Terminate): motors off and disarmed at once; the vehicle falls
+        under the model's physics until it hits the ground. FLIGHT_TERMINATION until re-armed."""
+        h = self.host
+        h.failsafe.trigger(LOSS_TERMINATE, h.vehicle.t_us, h.held, reason=reason)
+        self.terminated = True
+        self._set(armed=False)
+        h.clock.stop_waiting()
+        h.slots.restart(time.monotonic())
+        h.statustext(mav.MAV_SEVERITY_CRITICAL, f"{reason}: flight terminated at t={h.vehicle.t_us * 1e-6:.3f}, "
+                     "motors off")
+        h.broadcast(h.builders.heartbeat())
+
     def lose_companion(self, now: float) -> None:
         """No valid answer for COM_OF_LOSS_T: the COM_OBL_ACT failsafe; the vehicle steps by itself from now."""
         h = self.host

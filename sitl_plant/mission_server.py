@@ -8,8 +8,9 @@ checked as it arrives and the whole mission once complete; a failure is acked wi
 ``MAV_MISSION_RESULT`` and the previous mission stays. ``MISSION_ITEM`` (float) is accepted as well as
 ``MISSION_ITEM_INT``. Download: ``MISSION_REQUEST_LIST`` -> ``MISSION_COUNT``; ``MISSION_REQUEST_INT`` ->
 ``MISSION_ITEM_INT`` and the deprecated ``MISSION_REQUEST`` -> ``MISSION_ITEM``; the vehicle side of a download
-is stateless, so any re-request is answered. Fence and rally plans are refused with ``MAV_MISSION_UNSUPPORTED``.
-While a mission runs the plan cannot be replaced or cleared (``MAV_MISSION_DENIED``).
+is stateless, so any re-request is answered. Messages of the fence and rally types go to the plan server
+(sitl_plant/plan_server.py), which keeps those plans apart; ``MISSION_CLEAR_ALL`` of ``MAV_MISSION_TYPE_ALL`` clears
+all three. While a mission runs the plan cannot be replaced or cleared (``MAV_MISSION_DENIED``).
 
 Progress is the plant's: item i counts as reached when mission time passes t_i of the schedule
 (:func:`quadrotor.mission.schedule_from_items`), and is then the current item.
@@ -103,6 +104,7 @@ class MissionServer:
         self._upload: _Upload | None = None
         self._last_ack: tuple[tuple[Any, ...], int, float, int] | None = None  # peer, last seq, time, result
         self.counters = {"re_requests": 0, "ignored_items": 0, "uploads": 0, "failed_uploads": 0}
+        self.plans: Any = None  # the fence and rally plans' server (sitl_plant/plan_server.py), set by the autopilot
 
     # -- state -------------------------------------------------------------------------------------------------
     @property
@@ -202,6 +204,9 @@ class MissionServer:
         t = m.get_type()
         target = (m.get_srcSystem(), m.get_srcComponent())
         mission_type = getattr(m, "mission_type", mav.MAV_MISSION_TYPE_MISSION)
+        if mission_type in (mav.MAV_MISSION_TYPE_FENCE, mav.MAV_MISSION_TYPE_RALLY) and self.plans is not None:
+            self.plans.handle(m, peer, reply)
+            return
         if t == "MISSION_COUNT":
             self._on_count(m, peer, reply, target, mission_type)
         elif t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
@@ -322,10 +327,15 @@ class MissionServer:
             return
         self._upload = None
         self._commit([], None)
+        if mission_type == mav.MAV_MISSION_TYPE_ALL and self.plans is not None:
+            self.plans.clear(mav.MAV_MISSION_TYPE_FENCE)
+            self.plans.clear(mav.MAV_MISSION_TYPE_RALLY)
         self._ack(reply, target, mav.MAV_MISSION_ACCEPTED, mission_type)
 
     def poll(self, now: float) -> None:
         """Upload timers: re-request the expected item, or give up."""
+        if self.plans is not None:
+            self.plans.poll(now)
         up = self._upload
         if up is None:
             return
@@ -343,4 +353,6 @@ class MissionServer:
 
     def next_deadline(self) -> float | None:
         up = self._upload
-        return None if up is None else up.retry.deadline
+        mine = None if up is None else up.retry.deadline
+        theirs = None if self.plans is None else self.plans.next_deadline()
+        return theirs if mine is None else mine if theirs is None else min(mine, theirs)

@@ -27,7 +27,35 @@ class ParamDef:
     hi: float
     integer: bool
     doc: str
+    refused: tuple[int, ...] = ()  # values inside [lo, hi] this vehicle does not fly (told why on a PARAM_SET)
+    why_refused: str = ""
 
+
+# issue 21's geofence and return (PX4's names, values and defaults: navigator/geofence_params.yaml, rtl_params.yaml)
+GEOFENCE_PARAMS: tuple[ParamDef, ...] = (
+    ParamDef("GF_ACTION", 2, 0, 5, True, "geofence breach action: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, "
+             "5 land (PX4's default 2)"),
+    ParamDef("GF_MAX_HOR_DIST", 0.0, 0.0, 10000.0, False, "largest horizontal distance from home, m; 0 off (PX4)"),
+    ParamDef("GF_MAX_VER_DIST", 0.0, 0.0, 10000.0, False, "largest height above home, m; 0 off (PX4)"),
+    ParamDef("RTL_TYPE", 0, 0, 6, True, "return destination: 0 the closest of home and the rally points, 1 the "
+             "closest rally point else home, 3 as 0, 5 rally points only, 6 as 0 (PX4's values; default 0)",
+             refused=(2, 4), why_refused="2 and 4 return along the mission's path"),
+)
+# PX4's follow-target parameters (flight_mode_manager AutoFollowTarget/follow_target_params.yaml), read by the
+# follow-me mode; MAVSDK's follow_me.get_config/set_config read and write them. PX4 gives FLW_TGT_HT and
+# FLW_TGT_DST no maximum: 10 km here.
+FOLLOW_PARAMS: tuple[ParamDef, ...] = (
+    ParamDef("FLW_TGT_HT", 8.0, 8.0, 10000.0, False, "follow-me height above the target, m (PX4)"),
+    ParamDef("FLW_TGT_DST", 8.0, 1.0, 10000.0, False, "follow-me distance to the target, m (PX4)"),
+    ParamDef("FLW_TGT_FA", 180.0, -180.0, 180.0, False, "follow-me angle, degrees clockwise from the target's "
+             "course; 180 behind (PX4)"),
+    ParamDef("FLW_TGT_RS", 0.1, 0.0, 1.0, False, "follow-me responsiveness to the target's motion; lower is more "
+             "responsive (PX4)"),
+    ParamDef("FLW_TGT_ALT_M", 0, 0, 2, True, "follow-me altitude: 0 constant above home, 1 above terrain, 2 the "
+             "target's (PX4)"),
+    ParamDef("FLW_TGT_MAX_VEL", 5.0, 0.0, 20.0, False, "follow-me largest tangential speed about the target, m/s "
+             "(PX4)"),
+)
 
 PARAM_DEFS: tuple[ParamDef, ...] = (
     ParamDef("SIM_FAULT_MOT", 0, 0, ALL_MOTORS, True, "faulty motor: 0 no fault, 1-4 the motor, 5 all four (the same "
@@ -55,6 +83,8 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     ParamDef("MPC_TKO_SPEED", 1.0, 0.1, 5.0, False, "takeoff climb speed, m/s"),
     ParamDef("MPC_Z_V_AUTO_UP", 1.0, 0.1, 8.0, False, "climb speed of the RTL/reposition ramps, m/s"),
     ParamDef("MPC_LAND_SPEED", 0.7, 0.1, 3.0, False, "landing descent speed, m/s (PX4)"),
+    *GEOFENCE_PARAMS,
+    *FOLLOW_PARAMS,
 )
 _BY_NAME = {p.name: p for p in PARAM_DEFS}
 
@@ -85,6 +115,9 @@ class Params:
             raise ParamError(f"{name} = {value!r} is out of range; allowed [{d.lo:g}, {d.hi:g}]")
         if d.integer and value != round(value):
             raise ParamError(f"{name} = {value!r} must be a whole number in [{d.lo:g}, {d.hi:g}]")
+        if d.refused and round(value) in d.refused:
+            raise ParamError(f"{name} = {value:g} is not flown by this vehicle ({d.why_refused}); allowed: "
+                             + ", ".join(str(v) for v in range(int(d.lo), int(d.hi) + 1) if v not in d.refused))
 
     def set(self, name: str, value: float) -> None:
         self.check(name, value)

@@ -137,6 +137,7 @@ class TelemetrySource(Protocol):
     epoch: int  # flights started so far
     missions: MissionServer
     boot: BootClock
+    geofence: Any  # sitl_plant/geofence_monitor.GeofenceMonitor: sys_status_bits()
 
     def px4_mode(self) -> tuple[int, int]: ...
     def system_status(self) -> int: ...
@@ -213,13 +214,15 @@ class Builders:
 
     def sys_status(self) -> Any:
         ap = self.ap
-        present = PLANT_SENSORS | CONTROL_SENSORS
-        # No geofence (not present, not enabled), and so never breached: its health bit set, as PX4 reports it.
-        # MAVProxy's fence module says "fence breach" on the first SYS_STATUS whose GEOFENCE health bit is clear.
-        health = PLANT_SENSORS | M.MAV_SYS_STATUS_GEOFENCE | (0 if ap.companion_lost else CONTROL_SENSORS)
+        # the geofence bits: without a fence not present, not enabled and healthy (MAVProxy's fence module says
+        # "fence breach" on the first SYS_STATUS whose GEOFENCE health bit is clear); sitl_plant/geofence_monitor.py
+        fence_present, fence_enabled, fence_health = ap.geofence.sys_status_bits()
+        present = PLANT_SENSORS | CONTROL_SENSORS | fence_present
+        enabled = PLANT_SENSORS | CONTROL_SENSORS | fence_enabled
+        health = PLANT_SENSORS | fence_health | (0 if ap.companion_lost else CONTROL_SENSORS)
         st = ap.link_stats_total()
         drop = 0 if st[0] == 0 else min(10000, round(10000 * st[1] / max(1, st[0] + st[1])))
-        return M.MAVLink_sys_status_message(present, present, health, 0, 16800, -1, -1, drop,
+        return M.MAVLink_sys_status_message(present, enabled, health, 0, 16800, -1, -1, drop,
                                             min(65535, st[1]), 0, 0, 0, 0)
 
     def attitude(self, t_us: int) -> Any:
@@ -287,7 +290,8 @@ class Builders:
     def autopilot_version(self) -> Any:
         caps = (M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_FTP)
+                | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_FTP
+                | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
         version = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL
         uid = 0x51414446_54430000 | self.ap.sysid  # "QADFTC" + sysid: stable per vehicle
         return M.MAVLink_autopilot_version_message(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid,

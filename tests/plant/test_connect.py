@@ -36,9 +36,10 @@ def test_qgc_connect_sequence(start_plant):
     assert (ack.command, ack.result) == (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_RESULT_ACCEPTED)
     assert (ack.target_system, ack.target_component) == (255, 190)
     av = g.expect("AUTOPILOT_VERSION")
-    for cap in ("MAVLINK2", "MISSION_INT", "COMMAND_INT", "PARAM_FLOAT", "MISSION_FLOAT", "FTP"):
+    for cap in ("MAVLINK2", "MISSION_INT", "COMMAND_INT", "PARAM_FLOAT", "MISSION_FLOAT", "FTP", "MISSION_FENCE",
+                "MISSION_RALLY"):
         assert av.capabilities & getattr(M, f"MAV_PROTOCOL_CAPABILITY_{cap}"), cap
-    for cap in ("MISSION_FENCE", "MISSION_RALLY", "SET_ATTITUDE_TARGET", "TERRAIN"):
+    for cap in ("SET_ATTITUDE_TARGET", "TERRAIN"):
         assert not av.capabilities & getattr(M, f"MAV_PROTOCOL_CAPABILITY_{cap}"), cap
     # the deprecated capabilities request gives the same message
     assert g.command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1).result == M.MAV_RESULT_ACCEPTED
@@ -46,10 +47,11 @@ def test_qgc_connect_sequence(start_plant):
     # parameter download
     g.send(M.MAVLink_param_request_list_message(1, 1))
     got = {}
-    INTEGER_NAMES = ("SIM_FAULT_MOT", "SIM_FAULT_KIND", "COM_OBL_ACT", "SIM_WIND_TURB", "SYS_FAILURE_EN")
-    # SIM_FAULT_MOT/_GAMMA/_T/_KIND, COM_OF_LOSS_T, COM_OBL_ACT, SIM_FAULT_RAMP/_LEVEL, SIM_WIND_*, and the flight
-    # modes' and failure injection's (docs/plant.md)
-    n_params = 20
+    INTEGER_NAMES = ("SIM_FAULT_MOT", "SIM_FAULT_KIND", "COM_OBL_ACT", "SIM_WIND_TURB", "SYS_FAILURE_EN", "GF_ACTION",
+                     "RTL_TYPE", "FLW_TGT_ALT_M")
+    # SIM_FAULT_MOT/_GAMMA/_T/_KIND, COM_OF_LOSS_T, COM_OBL_ACT, SIM_FAULT_RAMP/_LEVEL, SIM_WIND_*, the flight
+    # modes' and failure injection's, the geofence's and RTL_TYPE, follow-me's FLW_TGT_* (docs/plant.md)
+    n_params = 30
     while len(got) < n_params:
         pv = g.expect("PARAM_VALUE")
         # as PX4: integer parameters are INT32, their bytes in the float field (byte-wise); the others REAL32

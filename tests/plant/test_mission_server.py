@@ -130,9 +130,10 @@ def test_invalid_item_rejected_and_old_mission_kept(start_plant, change, result)
     assert len(kept) == 3 and kept[0].z == 2.0
 
 
-def test_fence_rally_refused_and_clear(start_plant):
+def test_other_plan_types_refused_and_clear(start_plant):
+    """Fence and rally plans have their own tests (test_fence_rally.py); a type MAVLink does not define is refused."""
     g = start_plant().gcs
-    for t in (M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY):
+    for t in (3, 254):
         g.send(M.MAVLink_mission_count_message(1, 1, 2, t))
         ack = g.expect("MISSION_ACK")
         assert (ack.type, ack.mission_type) == (M.MAV_MISSION_UNSUPPORTED, t)
