@@ -90,8 +90,8 @@ class GeofenceMonitor:
         except PlanError:  # the server checked the plan whole: not reached
             areas = []
         home = h.home_enu
-        pos = self._position()
         in_air = h.running and h.vehicle.taken_off and not h.vehicle.crashed
+        pos = self._position() if in_air else home  # the estimate only where a step has made it
         kept = []
         for a in areas:
             if not a.allows(float(home[0]), float(home[1])):
