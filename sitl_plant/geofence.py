@@ -15,7 +15,7 @@ the difference from PX4's latitude/longitude ray casting is below a millimetre.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -142,6 +142,20 @@ class Area:
     first_seq: int
     points: np.ndarray  # (n, 2)
     radius: float = 0.0
+    # the check runs every control period: each edge's (e_i, n_i, n_j, de/dn) as Python floats, the circle's
+    # centre likewise (numpy's element access would cost ~9 us a vertex)
+    _edges: tuple[tuple[float, float, float, float], ...] = field(init=False, repr=False, compare=False)
+    _centre: tuple[float, float] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        pts = [(float(e), float(n)) for e, n in self.points]
+        edges = []
+        for i, (ei, ni) in enumerate(pts):
+            ej, nj = pts[i - 1]
+            if nj != ni:  # a horizontal edge never crosses the ray's line
+                edges.append((ei, ni, nj, (ej - ei) / (nj - ni)))
+        object.__setattr__(self, "_edges", tuple(edges))
+        object.__setattr__(self, "_centre", pts[0])
 
     @property
     def inclusion(self) -> bool:
@@ -154,18 +168,14 @@ class Area:
 
     def contains(self, e: float, n: float) -> bool:
         if self.command in CIRCLES:
-            de, dn = e - self.points[0, 0], n - self.points[0, 1]
+            de, dn = e - self._centre[0], n - self._centre[1]
             return de * de + dn * dn < self.radius * self.radius
-        # PNPOLY (W. R. Franklin), as PX4's Geofence::insidePolygon: a ray along the first axis
+        # PNPOLY (W. R. Franklin), as PX4's Geofence::insidePolygon: a ray along the first axis, each edge from
+        # vertex j = i - 1 to vertex i
         inside = False
-        pts = self.points
-        j = len(pts) - 1
-        for i in range(len(pts)):
-            ei, ni = pts[i]
-            ej, nj = pts[j]
-            if (ni >= n) != (nj >= n) and e <= (ej - ei) * (n - ni) / (nj - ni) + ei:
+        for ei, ni, nj, slope in self._edges:
+            if (ni >= n) != (nj >= n) and e <= slope * (n - ni) + ei:
                 inside = not inside
-            j = i
         return inside
 
     def allows(self, e: float, n: float) -> bool:
