@@ -130,3 +130,32 @@ def test_rtl_destination_as_rtl_type_says(rtl_type, pos, want):
     assert m.rtl_destination(np.array([*pos, 2.0])) == pytest.approx([0.0, 0.0, 0.0])  # no rally points: home
     m.rally_enu = [np.array([10.0, 0.0, 0.0]), np.array([-4.0, 9.0, 3.0])]
     assert m.rtl_destination(np.array([*pos, 2.0])) == pytest.approx(want)
+
+
+def test_areas_without_home_or_without_the_vehicle_in_the_air_are_ignored():
+    """PX4's navigator at a fence update: an area that does not contain home is dropped; in the air with an action
+    set, so is one that does not contain the vehicle."""
+    said: list[str] = []
+    state = np.zeros(12)
+    state[6], state[8] = 30.0, 0.0  # the vehicle 30 m east of home
+    vehicle = SimpleNamespace(estimate=lambda: state, crashed=False, taken_off=False)
+    host = SimpleNamespace(params=Params(), home=HOME, home_enu=np.zeros(3), vehicle=vehicle, running=False,
+                           statustext=lambda severity, text, **kw: said.append(text))
+    around_home = [item(i, POLYGON_INCLUSION, 4.0, e, n) for i, (e, n) in enumerate([(-10, -10), (10, -10),
+                                                                                    (10, 10), (-10, 10)])]
+    far_circle = item(4, CIRCLE_INCLUSION, 5.0, 30.0, 0.0)  # holds the vehicle, not home
+    big_circle = item(5, CIRCLE_INCLUSION, 50.0, 0.0, 0.0)  # holds both
+    plans = SimpleNamespace(fence=(*around_home, far_circle, big_circle), rally=())
+    m = GeofenceMonitor(host, plans)  # type: ignore[arg-type]
+    m.plans_changed(mav.MAV_MISSION_TYPE_FENCE)
+    assert [a.first_seq for a in m.areas] == [0, 5]
+    assert said == ["geofence: inclusion circle (item 4) does not contain home; ignored"]
+    said.clear()
+    host.running, vehicle.taken_off = True, True  # the same plan uploaded in flight, 30 m east
+    m.plans_changed(mav.MAV_MISSION_TYPE_FENCE)
+    assert [a.first_seq for a in m.areas] == [5]
+    assert said == ["geofence: inclusion polygon (item 0) does not contain the vehicle's position; ignored",
+                    "geofence: inclusion circle (item 4) does not contain home; ignored"]
+    host.params.set("GF_ACTION", 0)  # no action: PX4 keeps what does not hold the vehicle
+    m.plans_changed(mav.MAV_MISSION_TYPE_FENCE)
+    assert [a.first_seq for a in m.areas] == [0, 5]
