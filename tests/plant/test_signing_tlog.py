@@ -74,13 +74,18 @@ def test_tlog_both_directions_readable_by_mavlogdump(start_plant, tmp_path):
               "HIL_ACTUATOR_CONTROLS"):
         assert t in types, t
     n_act = sum(1 for line in r.stdout.splitlines() if "HIL_ACTUATOR_CONTROLS" in line)
-    assert n_act == 100
+    # every answer is logged; on a busy machine the plant resends a late state and the peer answers it again, so
+    # an answer may be logged twice, but each of the 100 states has one
+    assert n_act >= 100
     # timestamps: 8-byte big-endian microseconds, non-decreasing, now-ish
     from pymavlink import mavutil
     mlog = mavutil.mavlink_connection(str(tlog))
-    stamps = []
+    stamps, answered = [], set()
     while (m := mlog.recv_match()) is not None:
         stamps.append(m._timestamp)
+        if m.get_type() == "HIL_ACTUATOR_CONTROLS":
+            answered.add(m.time_usec)
+    assert answered == {k * 4000 for k in range(100)}
     assert len(stamps) >= 400  # at least the 100 state triples and the 100 answers
     assert all(b >= a for a, b in itertools.pairwise(stamps))
     assert abs(stamps[-1] - time.time()) < 120
