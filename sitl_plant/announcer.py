@@ -29,6 +29,7 @@ class Announcer:
         self.requester: tuple[Link, Address] | None = None  # the sender of the message being handled
         self._statustext_id = 0
         self.time_us: Callable[[Link], int] = lambda link: 0  # each link's clock (the autopilot sets it)
+        self.said: Callable[[int, str], None] | None = None  # told every text (the flight log's logged strings)
 
     def broadcast(self, msg: Any) -> None:
         for lk in self.links:
@@ -43,6 +44,8 @@ class Announcer:
         to every link right after the text, machine-readable (mavframe.vehicle_events), on each link's clock."""
         log.log(logging.ERROR if severity <= mav.MAV_SEVERITY_ERROR else
                 logging.WARNING if severity <= mav.MAV_SEVERITY_WARNING else logging.INFO, "%s", text)
+        if self.said is not None:
+            self.said(severity, text)
         send = self.broadcast if to is None else (lambda msg: to[0].send(msg, to[1]))
         parts = statustext_chunks(text.encode("ascii", "replace"))
         if len(parts) == 1:

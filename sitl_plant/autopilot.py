@@ -34,6 +34,7 @@ from sitl_plant.commands import Commands
 from sitl_plant.config import PlantConfig, warm_up_kernels
 from sitl_plant.deadlines import DeadlineMonitor
 from sitl_plant.failsafe import Failsafe
+from sitl_plant.flight_log import FlightLog
 from sitl_plant.flight_modes import FlightModes, NavState
 from sitl_plant.ftp import FtpServer
 from sitl_plant.ftp_files import Output, PlantFiles, param_entries
@@ -117,6 +118,9 @@ class Autopilot:
         self.commands = Commands(self)
         self.failsafe = Failsafe()
         self.record = Record(cfg.record, self._storage_failed) if cfg.record else None
+        self.flight_log = FlightLog(self, Path(cfg.log_dir) if cfg.log_dir else None,
+                                    Path(cfg.ulog) if cfg.ulog else None, self._storage_failed) \
+            if cfg.log_dir or cfg.ulog else None
         self.ftp = FtpServer(PlantFiles(lambda: param_entries(self.params), [
             Output(Path(p), f.flush) for p, f in ((cfg.tlog, self.tlog), (cfg.record, self.record)) if p and f]))
         self.counters = LockstepCounters()
@@ -125,6 +129,10 @@ class Autopilot:
         self.geofence = GeofenceMonitor.attach(self)  # the fence and rally plans, the breach check, RTL's target
         self.clamp_reported = False
         self.boot = BootClock(time.monotonic())
+        if self.flight_log is not None:
+            self.flight_log.clock(lambda: self.boot.us)
+            self.announcer.said = self.flight_log.said
+            self.param_service.changed = self.flight_log.params_changed
         self._w2_cmd = np.zeros(4)
         self.held = [0.0] * 4
         self.clock = RealTime() if cfg.realtime else Lockstep(cfg.resend_timeout_s, cfg.poll_s, cfg.speed_factor)
@@ -207,9 +215,9 @@ class Autopilot:
         return good, bad
 
     # -- outgoing ----------------------------------------------------------------------------------------------
-    def _storage_failed(self, out: Record | Tlog, error: str) -> None:
+    def _storage_failed(self, out: Record | Tlog | FlightLog, error: str) -> None:
         """A record's disk failed it (quadrotor.storage): the vehicle flies on; the ground is told once per file."""
-        what = "record" if isinstance(out, Record) else "tlog"
+        what = "record" if isinstance(out, Record) else "tlog" if isinstance(out, Tlog) else "ulog"
         t = self.vehicle.t_us * 1e-6
         self.storage_failures.append({"output": what, "path": str(out.path), "error": error, "t": t})
         self.statustext(mav.MAV_SEVERITY_CRITICAL, f"storage: {what} {out.path.name}: {error}; incomplete from "
@@ -223,6 +231,10 @@ class Autopilot:
         self.companion.send_raw(data, frames=3 if self.modes.target is None else 4)
         self.deadlines.sent(self.vehicle.t_us, time.monotonic())
         owed = self.clock.sent(now)
+        if self.flight_log is not None:  # after the datagram has gone: the companion does not wait for the log
+            m = self.missions
+            self.flight_log.state_sent(s, self.modes.target, m.schedule if m.started and not m.paused else None,
+                                       m.offset_us)
         if resend:
             self.counters.resends += 1
         else:
@@ -387,6 +399,8 @@ class Autopilot:
             elif (what := self.clock.due(now)) is not None:
                 self.send_state(now, resend=what == "resend")
         self.life.check_preflight(now)
+        if self.flight_log is not None:
+            self.flight_log.poll()
         self.missions.poll(now)
         self._run_streams(now)
         for lk in self.links:
@@ -418,6 +432,8 @@ class Autopilot:
 
     def close(self) -> None:
         self.ftp.close()
+        if self.flight_log is not None:
+            self.flight_log.close()  # cut cleanly where the flight is (SIGINT/SIGTERM)
         if self.record is not None:
             if self.running:
                 self.record.end(self.vehicle.t_us, self.vehicle.x.tolist())

@@ -10,7 +10,7 @@ import sys
 
 from quadrotor.airframe import AirframeError, load_airframe
 from quadrotor.cli_parser import ArgumentParser
-from quadrotor.cli_paths import check_output_file
+from quadrotor.cli_paths import check_output_dir, check_output_file
 from quadrotor.fault import FAULT_KINDS, Fault, FaultError, fault_vector
 from quadrotor.geodetic import Home
 from quadrotor.jit import announce_first_compile
@@ -98,6 +98,13 @@ def build_parser() -> argparse.ArgumentParser:
                                                                        "[47.397742,8.545594,488 (PX4 SITL)]")
     p.add_argument("--tlog", default=None, metavar="PATH", help="write a .tlog of every packet in and out")
     p.add_argument("--record", default=None, metavar="PATH", help="write the full-rate truth record CSV")
+    g = p.add_argument_group("flight log (ULog, as PX4's logger with SDLOG_MODE 0: from arming to disarming, one "
+                             "file per flight; docs/records.md)")
+    m = g.add_mutually_exclusive_group()
+    m.add_argument("--log-dir", default="log", metavar="DIR",
+                   help="the log directory: DIR/YYYY-MM-DD/HH_MM_SS.ulg per flight (UTC), as PX4 SITL's [log]")
+    m.add_argument("--ulog", default=None, metavar="PATH", help="one ULog file instead, written anew at each arming")
+    m.add_argument("--no-log", action="store_true", help="no ULog")
     p.add_argument("--stats", default=None, metavar="PATH",
                    help="write loop statistics JSON at exit: state -> command latency p50/p99/max, missed deadlines "
                         "and late steps (real time), counters, link statistics")
@@ -166,9 +173,12 @@ def config_from_args(a: argparse.Namespace) -> PlantConfig:
                 except LinkError as e:
                     raise UsageError(f"{flag}: {e}") from None
                 key, ckey = (k, ckey) if flag == "--signing-key" else (key, k)
-        for flag, path in (("--tlog", a.tlog), ("--record", a.record), ("--stats", a.stats)):
+        for flag, path in (("--tlog", a.tlog), ("--record", a.record), ("--stats", a.stats), ("--ulog", a.ulog)):
             if path is not None:
                 check_output_file(flag, path)
+        log_dir = None if a.no_log or a.ulog else a.log_dir
+        if log_dir is not None:
+            check_output_dir("--log-dir", log_dir)
     except UsageError:
         raise
     except (FaultError, AirframeError, LinkError, ValueError) as e:
@@ -178,6 +188,7 @@ def config_from_args(a: argparse.Namespace) -> PlantConfig:
                        gcs=a.gcs, gcs_listen=a.gcs_listen, companion=a.companion,
                        sysid=a.sysid, home=home, realtime=a.realtime, physics_rate_hz=a.physics_rate,
                        state_rate_hz=a.state_rate, tlog=a.tlog, record=a.record, signing_key=key,
+                       log_dir=log_dir, ulog=None if a.no_log else a.ulog,
                        companion_signing_key=ckey,
                        resend_timeout_s=a.resend_timeout / 1000.0, loss_timeout_s=a.loss_timeout,
                        loss_action=LOSS_ACTIONS[a.loss_action], poll_s=a.poll / 1000.0, spin_s=a.spin / 1000.0,

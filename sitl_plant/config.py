@@ -33,6 +33,8 @@ class PlantConfig:
     state_rate_hz: float = 250.0
     tlog: str | None = None
     record: str | None = None
+    log_dir: str | None = None  # the ULog directory (sitl_plant's command line: log, as PX4 SITL's rootfs/log)
+    ulog: str | None = None  # one ULog file instead, started anew at each arming
     signing_key: bytes | None = None  # every link
     companion_signing_key: bytes | None = None  # the companion link only (instead of signing_key there)
     resend_timeout_s: float = 0.05

@@ -18,6 +18,7 @@ from quadrotor.protocol import MODE_NAMES, VehicleEvent
 from sitl_plant import navigator as nav
 from sitl_plant.clocks import BootClock
 from sitl_plant.failsafe import ACTION_NAMES, Failsafe
+from sitl_plant.flight_log import FlightLog
 from sitl_plant.flight_modes import FlightModes, NavState
 from sitl_plant.mav import mavlink as mav
 from sitl_plant.mission_server import MissionServer
@@ -67,6 +68,7 @@ class LifecycleHost(Protocol):
     slots: WallSlots
     record: Record | None
     tlog: Tlog | None
+    flight_log: FlightLog | None
     held: list[float]  # the companion's last command, w^2 (what the hold failsafe keeps)
     last_valid: float  # time.monotonic() of the last valid answer (or the last state sent, lockstep)
 
@@ -100,6 +102,8 @@ class Lifecycle:
     def _set(self, armed: bool | None = None, flying: bool | None = None) -> None:
         s = self.state
         self.state = ArmingState.of(s.armed if armed is None else armed, s.flying if flying is None else flying)
+        if self.state.armed != s.armed and self.host.flight_log is not None:
+            self.host.flight_log.arming_changed(self.state.armed)  # SDLOG_MODE 0: a log from arming to disarming
 
     def _in_air(self) -> bool:
         v = self.host.vehicle
@@ -208,6 +212,8 @@ class Lifecycle:
         modes.landed_at_us = None
         if h.record is not None:
             h.record.start()
+        if h.flight_log is not None:
+            h.flight_log.flight_started()
         if mode == NavState.MISSION:
             modes.phase = None
             h.missions.start()
@@ -237,6 +243,8 @@ class Lifecycle:
             h.record.flush()
         if h.tlog is not None:
             h.tlog.flush()
+        if h.flight_log is not None:
+            h.flight_log.flush()
 
     def crashed(self) -> None:
         """The physics reports a crash: the flight ends (a touchdown, if the land failsafe was descending)."""

@@ -61,6 +61,7 @@ class ParamService:
                  refuse: Callable[[str, Link, Address], None], faults: FaultMonitor, vehicle: Vehicle) -> None:
         self.params, self.ids, self.links, self.refuse = params, ids, links, refuse
         self.faults, self.vehicle = faults, vehicle
+        self.changed: Callable[[tuple[str, ...]], None] | None = None  # told each change (the flight log)
 
     def value(self, name: str) -> Any:
         names = self.params.names()
@@ -70,6 +71,8 @@ class ParamService:
                                                ptype, len(names), names.index(name))
 
     def announce(self, names: tuple[str, ...]) -> None:
+        if self.changed is not None:
+            self.changed(names)
         for name in names:
             for lk in self.links:
                 lk.send(self.value(name))
