@@ -128,8 +128,12 @@ class FlightUlog:
                 enu = s.x_true[[8, 6, 10]] if n in _TRUTH else (e[7], e[6], -e[8])
                 w.data(ids[n], self._global(t_us, enu))
             elif n.startswith("vehicle_attitude") and not n.endswith("setpoint"):
-                ned = self._ned if n in _TRUTH else self._ned_est
-                w.data(ids[n], (t_us, t_us, *_quaternion(ned[0], ned[1], ned[2])))
+                if n in _TRUTH:  # the truth's quaternion from the float64 angles; the estimate's as telemetry has it
+                    x = s.x_true
+                    angles = euler_enu_to_ned(float(x[0]), float(x[2]), float(x[4]))
+                else:
+                    angles = (self._ned_est[0], self._ned_est[1], self._ned_est[2])
+                w.data(ids[n], (t_us, t_us, *_quaternion(*angles)))
             elif n.startswith("vehicle_angular_velocity"):
                 ned = self._ned if n in _TRUTH else self._ned_est
                 w.data(ids[n], (t_us, t_us, ned[3], ned[4], ned[5]))

@@ -22,6 +22,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "laws": ("quadftc.cli.laws", "the registered control laws: source, kind, output and gains schema"),
     "relay": ("quadftc.cli.relay", "a seeded lossy UDP relay (drop, duplicate, delay, reorder)"),
     "command": ("quadftc.cli.command", "send one MQTT command to a companion, signed with its --command-key"),
+    "export": ("quadftc.cli.export", "a flight directory as a ULog (PX4's tools) or an MCAP (Foxglove)"),
 }
 
 
@@ -58,6 +59,10 @@ def check_outputs(args: argparse.Namespace) -> None:
         check_output_dir("--out", args.out)
     if getattr(args, "stats", None) is not None:
         check_output_file("--stats", args.stats)
+    if args.command == "simulate":
+        for flag in ("ulog", "mcap"):
+            if getattr(args, flag, None) is not None:
+                check_output_file(f"--{flag}", getattr(args, flag))
 
 
 def main(argv: list[str] | None = None) -> int:

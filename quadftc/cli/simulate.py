@@ -25,6 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None, help="flight directory (default flights/<controller>-g<gamma>)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--ulog", default=None, metavar="PATH", help="also write the flight as a ULog (docs/records.md)")
+    p.add_argument("--mcap", default=None, metavar="PATH", help="also write the flight as an MCAP for Foxglove")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,6 +39,18 @@ def run(args: argparse.Namespace) -> int:
     result = simulate(sc)
     out = Path(args.out) if args.out else Path("flights") / f"{label(sc.controller.law)}-g{sc.fault.gamma:g}"
     write_flight_dir(out, result.data, result.summary, plots=not args.no_plots)
+    if args.ulog or args.mcap:
+        from quadftc.lab.ulog_export import meta_from_summary
+
+        meta = meta_from_summary(result.summary)
+        if args.ulog:
+            from quadftc.lab.ulog_export import write_flight_ulog
+
+            write_flight_ulog(Path(args.ulog), result.data, meta)
+        if args.mcap:
+            from quadftc.lab.mcap_export import write_flight_mcap
+
+            write_flight_mcap(Path(args.mcap), result.data, meta)
     if args.json:
         print(json.dumps(result.summary, indent=2))
     else:

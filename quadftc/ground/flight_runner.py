@@ -129,7 +129,7 @@ class FlightRunner:
     def run(self, items: list[MissionItem]) -> FlyOutcome:
         self.out.mkdir(parents=True, exist_ok=True)
         for stale in ("plant.csv", "companion.csv", "plant.tlog", "companion-stats.json", "plant-stats.json",
-                      "summary.json"):
+                      "summary.json", "flight.ulg"):
             with contextlib.suppress(FileNotFoundError):
                 (self.out / stale).unlink()
         pids: list[int] = []

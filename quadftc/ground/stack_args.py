@@ -56,6 +56,7 @@ def plant_args(sc: Scenario, gcs_port: int, companion_port: int, out: Path, real
          f"--companion=udpout:127.0.0.1:{companion_port}", f"--state-rate={_num(sc.timing.control_rate_hz)}",
          f"--physics-rate={_num(sc.timing.physics_rate_hz)}", f"--home={_num(h.lat_deg)},{_num(h.lon_deg)},"
          f"{_num(h.alt_m)}", f"--record={out / 'plant.csv'}", f"--tlog={out / 'plant.tlog'}",
+         f"--ulog={out / 'flight.ulg'}",
          f"--stats={out / 'plant-stats.json'}", f"--log-level={log_level}", "--realtime" if realtime else "--lockstep",
          "--speed-factor=0"]
     f = sc.fault

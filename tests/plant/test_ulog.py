@@ -8,8 +8,6 @@ import csv
 import math
 import signal
 import struct
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +15,7 @@ import pytest
 from plant_flight import arm_and_start, fly, hover_items, upload
 from plant_harness import mavlink
 from pyulog import ULog
+from pyulog_tools import pyulog_tools_say_nothing_wrong
 
 from quadrotor.airframe import load_airframe
 from sitl_plant.params import PARAM_DEFS
@@ -28,21 +27,6 @@ FLIGHT_REVIEW_TOPICS = ("vehicle_local_position", "vehicle_global_position", "ve
                         "trajectory_setpoint", "actuator_motors", "actuator_outputs", "vehicle_status",
                         "vehicle_land_detected", "failure_detector_status", "vehicle_local_position_groundtruth",
                         "vehicle_attitude_groundtruth", "sim_fault", "sim_wind")
-
-
-def pyulog_tools_say_nothing_wrong(path: Path, out: Path) -> str:
-    """Run pyulog's command-line tools as a user would; no warning or error on either stream. Returns ulog_info."""
-    info = ""
-    for tool, extra in (("info", ["-v"]), ("params", []), ("messages", []), ("2csv", ["-o", str(out)])):
-        mod = {"info": "pyulog.info", "params": "pyulog.params", "messages": "pyulog.messages",
-               "2csv": "pyulog.ulog2csv"}[tool]
-        r = subprocess.run([sys.executable, "-c", f"import sys; from {mod} import main; sys.argv[0] = 'ulog_{tool}'; "
-                            "sys.exit(main())", str(path), *extra], capture_output=True, text=True, timeout=60)
-        assert r.returncode == 0, (tool, r.stdout, r.stderr)
-        assert r.stderr == "", (tool, r.stderr)
-        assert "warn" not in r.stdout.lower() and "error" not in r.stdout.lower(), (tool, r.stdout)
-        info = r.stdout if tool == "info" else info
-    return info
 
 
 def read_rows(path: Path) -> list[dict[str, float]]:
