@@ -101,6 +101,11 @@ class FlightUlog:
         self.samples = 0
 
     # -- the periodic topics ---------------------------------------------------------------------------------
+    def restart_schedule(self, t_us: int) -> None:
+        """Every periodic topic due at ``t_us`` (a flight's start), then at its intervals from there."""
+        self.next_us = dict.fromkeys(_SAMPLED, t_us)
+        self._next = t_us
+
     def due(self, t_us: int) -> bool:
         return t_us >= self._next
 

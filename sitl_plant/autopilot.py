@@ -12,11 +12,9 @@ when (states, streams, heartbeats).
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +24,6 @@ from quadrotor.airframe import load_airframe
 from quadrotor.fault import FAULT_CODE_BY_KIND
 from quadrotor.physics import Timing, Vehicle
 from quadrotor.protocol import PX4_MAIN_AUTO, VehicleEvent
-from quadrotor.storage import describe
 from quadrotor.wind import TURBULENCE_LEVELS
 from sitl_plant.announcer import Announcer
 from sitl_plant.clocks import BootClock
@@ -34,7 +31,7 @@ from sitl_plant.commands import Commands
 from sitl_plant.config import PlantConfig, warm_up_kernels
 from sitl_plant.deadlines import DeadlineMonitor
 from sitl_plant.failsafe import Failsafe
-from sitl_plant.flight_log import FlightLog
+from sitl_plant.flight_log import NO_LOG, FlightLog
 from sitl_plant.flight_modes import FlightModes, NavState
 from sitl_plant.ftp import FtpServer
 from sitl_plant.ftp_files import Output, PlantFiles, param_entries
@@ -42,11 +39,13 @@ from sitl_plant.geofence_monitor import GeofenceMonitor
 from sitl_plant.lifecycle import Lifecycle
 from sitl_plant.links import Link
 from sitl_plant.lockstep import LockstepCounters, StatePacker, clamp_controls
+from sitl_plant.log_server import LogServer
 from sitl_plant.mav import mavlink as mav
 from sitl_plant.mission_server import MissionServer
 from sitl_plant.pacing import Lockstep, RealTime, WallSlots
 from sitl_plant.param_service import FaultMonitor, ParamService
 from sitl_plant.params import LOSS_LAND, PARAM_DEFS, Params
+from sitl_plant.plant_report import report_at_exit
 from sitl_plant.record import Record
 from sitl_plant.routing import Router
 from sitl_plant.select_loop import SelectLoop
@@ -118,21 +117,20 @@ class Autopilot:
         self.commands = Commands(self)
         self.failsafe = Failsafe()
         self.record = Record(cfg.record, self._storage_failed) if cfg.record else None
-        self.flight_log = FlightLog(self, Path(cfg.log_dir) if cfg.log_dir else None,
-                                    Path(cfg.ulog) if cfg.ulog else None, self._storage_failed) \
-            if cfg.log_dir or cfg.ulog else None
+        self.flight_log = FlightLog.of(self, cfg.log_dir, cfg.ulog, self._storage_failed)
+        fl = self.flight_log or NO_LOG
         self.ftp = FtpServer(PlantFiles(lambda: param_entries(self.params), [
-            Output(Path(p), f.flush) for p, f in ((cfg.tlog, self.tlog), (cfg.record, self.record)) if p and f]))
+            Output(Path(p), f.flush) for p, f in ((cfg.tlog, self.tlog), (cfg.record, self.record)) if p and f],
+            fl.files, fl.flush))
+        self.log_server = LogServer((self.sysid, self.compid), fl)
         self.counters = LockstepCounters()
         self.modes = FlightModes(self)  # the flight mode and the set-point it flies
         self.life = Lifecycle(self)  # arming, a flight's start and end, how the last one ended
         self.geofence = GeofenceMonitor.attach(self)  # the fence and rally plans, the breach check, RTL's target
         self.clamp_reported = False
         self.boot = BootClock(time.monotonic())
-        if self.flight_log is not None:
-            self.flight_log.clock(lambda: self.boot.us)
-            self.announcer.said = self.flight_log.said
-            self.param_service.changed = self.flight_log.params_changed
+        if self.flight_log is not None:  # it hears the texts and the parameter changes, on the boot clock
+            self.flight_log.attach(lambda: self.boot.us, self.announcer, self.param_service)
         self._w2_cmd = np.zeros(4)
         self.held = [0.0] * 4
         self.clock = RealTime() if cfg.realtime else Lockstep(cfg.resend_timeout_s, cfg.poll_s, cfg.speed_factor)
@@ -231,10 +229,8 @@ class Autopilot:
         self.companion.send_raw(data, frames=3 if self.modes.target is None else 4)
         self.deadlines.sent(self.vehicle.t_us, time.monotonic())
         owed = self.clock.sent(now)
-        if self.flight_log is not None:  # after the datagram has gone: the companion does not wait for the log
-            m = self.missions
-            self.flight_log.state_sent(s, self.modes.target, m.schedule if m.started and not m.paused else None,
-                                       m.offset_us)
+        # after the datagram has gone: the companion does not wait for the log
+        (self.flight_log or NO_LOG).state_sent(s, self.modes.target, self.missions)
         if resend:
             self.counters.resends += 1
         else:
@@ -399,8 +395,8 @@ class Autopilot:
             elif (what := self.clock.due(now)) is not None:
                 self.send_state(now, resend=what == "resend")
         self.life.check_preflight(now)
-        if self.flight_log is not None:
-            self.flight_log.poll()
+        (self.flight_log or NO_LOG).poll()
+        self.log_server.poll(now)
         self.missions.poll(now)
         self._run_streams(now)
         for lk in self.links:
@@ -419,9 +415,9 @@ class Autopilot:
         else:
             due = min(st.next_due for st in self.streams.values())
             t = min(t, now + max(0.0, (due - self.boot.us) * 1e-6))
-        d = self.missions.next_deadline()
-        if d is not None:
-            t = min(t, d)
+        for d in (self.missions.next_deadline(), self.log_server.wake_at()):
+            if d is not None:
+                t = min(t, d)
         t = min(t, min(self._last_hb.values()) + 1.0)
         return max(0.0, t - now)
 
@@ -432,8 +428,8 @@ class Autopilot:
 
     def close(self) -> None:
         self.ftp.close()
-        if self.flight_log is not None:
-            self.flight_log.close()  # cut cleanly where the flight is (SIGINT/SIGTERM)
+        self.log_server.close()
+        (self.flight_log or NO_LOG).close()  # cut cleanly where the flight is (SIGINT/SIGTERM)
         if self.record is not None:
             if self.running:
                 self.record.end(self.vehicle.t_us, self.vehicle.x.tolist())
@@ -442,23 +438,4 @@ class Autopilot:
             self.tlog.close()
         for lk in self.links:
             lk.close()
-        for lk in self.links:
-            st = lk.stats
-            log.info("link %s: %d packets in, %d bad, %d rejected (unsigned or bad signature), %d packets out",
-                     lk.name, st.rx_packets, st.rx_bad, st.rx_rejected_unsigned, st.tx_packets)
-        c = self.counters
-        log.info("plant down: %d states sent, %d answers, %d resends, %d stale, %d unarmed, %d clamped",
-                 c.states_sent, c.answers, c.resends, c.stale_answers, c.unarmed_answers, c.clamped_values)
-        d = self.deadlines.as_dict()
-        log.info("last mission's loop: state -> command latency p50 %s us, p99 %s us, max %s us; %d missed deadlines, "
-                 "%d late steps (real time)", d["latency_p50_us"], d["latency_p99_us"], d["latency_max_us"],
-                 d["missed_deadlines"], d["late_steps"])
-        if self.cfg.stats_path:
-            stats = {"clock": self.clock.name, "loop": d, "counters": asdict(c),
-                     "overruns": self.overruns, "loop_errors": self.loop.errors,
-                     "links": {lk.name: asdict(lk.stats) for lk in self.links}}
-            stats["storage_failures"] = self.storage_failures
-            try:
-                Path(self.cfg.stats_path).write_text(json.dumps(stats, indent=2) + "\n")
-            except OSError as exc:  # the disk that failed the records may fail this too: the exit stays clean
-                log.error("--stats %s cannot be written: %s", self.cfg.stats_path, describe(exc))
+        report_at_exit(self)

@@ -68,8 +68,40 @@ def software_version() -> str:
     return ".".join(map(str, VERSION))
 
 
+class NoLog:
+    """``--no-log``: nothing to list, flush or close."""
+
+    def files(self) -> list[tuple[str, Path]]:
+        return []
+
+    def flush(self) -> None:
+        pass
+
+    def active(self) -> Path | None:
+        return None
+
+    def poll(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def state_sent(self, ned_estimate: list[float], target: Any, missions: Any) -> None:
+        pass
+
+
+NO_LOG = NoLog()
+
+
 class FlightLog:
     """``on_failure(log, error)`` is told once per file of a failed write."""
+
+    @classmethod
+    def of(cls, host: LogHost, log_dir: str | None, single: str | None,
+           on_failure: Callable[[FlightLog, str], None] | None = None) -> FlightLog | None:
+        if not log_dir and not single:
+            return None
+        return cls(host, Path(log_dir) if log_dir else None, Path(single) if single else None, on_failure)
 
     def __init__(self, host: LogHost, log_dir: Path | None, single: Path | None,
                  on_failure: Callable[[FlightLog, str], None] | None = None) -> None:
@@ -85,8 +117,11 @@ class FlightLog:
         self._now_us: Callable[[], int] = lambda: 0
         self._closing = False
 
-    def clock(self, now_us: Callable[[], int]) -> None:
+    def attach(self, now_us: Callable[[], int], announcer: Any, param_service: Any) -> None:
+        """Stamp with ``now_us`` (the boot clock); log what ``announcer`` says and ``param_service`` changes."""
         self._now_us = now_us
+        announcer.said = self.said
+        param_service.changed = self.params_changed
 
     # -- arming to disarming ---------------------------------------------------------------------------------
     def _new_path(self) -> Path:
@@ -166,20 +201,37 @@ class FlightLog:
         if self.on_failure is not None:
             self.on_failure(self, self.failure)
 
+    def files(self) -> list[tuple[str, Path]]:
+        """The vehicle's logs, oldest first, as (the path under the log directory, the file)."""
+        if self.single is not None:
+            return [(self.single.name, self.single)] if self.single.is_file() else []
+        assert self.log_dir is not None
+        if not self.log_dir.is_dir():
+            return []
+        return [(p.relative_to(self.log_dir).as_posix(), p) for p in sorted(self.log_dir.glob("*/*.ulg"))]
+
+    def active(self) -> Path | None:
+        return self.path if self.ulog is not None else None
+
     # -- what is logged --------------------------------------------------------------------------------------
     def flight_started(self) -> None:
         if self.ulog is not None:
-            self._status.takeoff_time_us = self._now_us()
+            t = self._now_us()
+            self._status.takeoff_time_us = t
+            self.ulog.restart_schedule(t)  # samples at whole intervals of mission time, as the lab's ULogs
 
-    def state_sent(self, ned_estimate: list[float], target: Any, schedule: Any, offset_us: int) -> None:
+    def state_sent(self, ned_estimate: list[float], target: Any, missions: Any) -> None:
         """A state went to the companion: sample what is due (``ned_estimate`` the 12 float32 values it carried;
-        ``target`` the mode's POSITION_TARGET_LOCAL_NED or None; ``schedule`` the timed mission's when it runs)."""
+        ``target`` the mode's POSITION_TARGET_LOCAL_NED or None; ``missions`` the mission server, whose schedule
+        is the set-point while the timed mission runs)."""
         u = self.ulog
         if u is None:
             return
         t = self._now_us()
         if not u.due(t):
             return
+        schedule = missions.schedule if missions.started and not missions.paused else None
+        offset_us = missions.offset_us
         v = self.host.vehicle
         s = self.sample
         s.t_mission_us = v.t_us

@@ -5,6 +5,8 @@
                          round trip instead of one PARAM_VALUE each); query strings ``withdefaults=1``,
                          ``start=N``, ``count=N``
     /<name>              each file the plant writes (``--tlog``, ``--record``), under its own name, once it exists
+    /fs/microsd/log/...  the vehicle's ULogs where PX4 keeps them (``YYYY-MM-DD/HH_MM_SS.ulg``; ``--ulog PATH``: its
+                         name), read-only as the rest
 
 Nothing else resolves, so no path leads out of the tree: ``..`` stops at the root, as in a chroot, and any name
 that is not one of the above is ``FileNotFound``. A file is measured when it is opened (after the plant flushes it):
@@ -133,11 +135,38 @@ class Output:
     flush: Callable[[], None]
 
 
+LOG_ROOT = ("fs", "microsd", "log")
+
+
 class PlantFiles:
+    """``logs()``: the vehicle's ULogs as (their path under /fs/microsd/log, the file), and how to flush the one
+    being written."""
+
     def __init__(self, params: Callable[[], list[tuple[str, float, float, bool]]],
-                 outputs: Iterable[Output] = ()) -> None:
+                 outputs: Iterable[Output] = (),
+                 logs: Callable[[], list[tuple[str, Path]]] = lambda: [],
+                 flush_logs: Callable[[], None] = lambda: None) -> None:
         self.params = params
         self.outputs = {o.path.name: o for o in outputs}
+        self.logs, self.flush_logs = logs, flush_logs
+
+    def _log_tree(self) -> dict[tuple[str, ...], Path]:
+        self.flush_logs()
+        return {(*LOG_ROOT, *rel.split("/")): p for rel, p in self.logs() if p.is_file()}
+
+    def _log_dir(self, parts: list[str]) -> list[Entry] | None:
+        """The entries of a directory on the way to or under /fs/microsd/log (there once a log exists); None if
+        ``parts`` is none of them."""
+        n = len(parts)
+        tree = self._log_tree()
+        below = [k for k in tree if len(k) > n and list(k[:n]) == parts]
+        if not below:
+            return None
+        out: dict[str, Entry] = {}
+        for k in sorted(below):
+            name = k[n]
+            out[name] = Entry(name, False, tree[k].stat().st_size) if len(k) == n + 1 else Entry(name, True)
+        return list(out.values())
 
     def _param_pck(self, query: str) -> bytes:
         with_defaults, start, count = _query(query)
@@ -154,10 +183,16 @@ class PlantFiles:
             outs = self._existing()
             for o in outs:
                 o.flush()  # the size listed is what a download will get
-            return [Entry(PARAM_DIR, True)] + [Entry(o.path.name, False, o.path.stat().st_size) for o in outs]
+            logs = [Entry(LOG_ROOT[0], True)] if self._log_tree() else []
+            return [Entry(PARAM_DIR, True), *logs] + [Entry(o.path.name, False, o.path.stat().st_size) for o in outs]
         if parts == [PARAM_DIR]:
             return [Entry(PARAM_FILE, False, len(self._param_pck("")))]
         if len(parts) == 1 and parts[0] in self.outputs and self.outputs[parts[0]].path.is_file():
+            raise FtpError(Err.FAIL_ERRNO, errno.ENOTDIR)
+        entries = self._log_dir(parts)
+        if entries is not None:
+            return entries
+        if tuple(parts) in self._log_tree():
             raise FtpError(Err.FAIL_ERRNO, errno.ENOTDIR)
         raise FtpError(Err.FILE_NOT_FOUND)
 
@@ -170,6 +205,15 @@ class PlantFiles:
             raise FtpError(Err.FILE_NOT_FOUND)
         if not parts or parts == [PARAM_DIR]:
             raise FtpError(Err.FAIL_ERRNO, errno.EISDIR)
+        if parts[0] == LOG_ROOT[0]:
+            path = self._log_tree().get(tuple(parts))
+            if path is None:
+                raise FtpError(Err.FAIL_ERRNO, errno.EISDIR) if self._log_dir(parts) is not None else \
+                    FtpError(Err.FILE_NOT_FOUND)
+            try:
+                return DiskFile(path)
+            except OSError as e:
+                raise FtpError(Err.FAIL_ERRNO, e.errno or 0) from None
         out = self.outputs.get(parts[0]) if len(parts) == 1 else None
         if out is None or not out.path.is_file():
             raise FtpError(Err.FILE_NOT_FOUND)

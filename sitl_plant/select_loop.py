@@ -23,6 +23,7 @@ from sitl_plant.commands import Commands
 from sitl_plant.framing import parse_hil_actuator_controls
 from sitl_plant.ftp import FtpServer
 from sitl_plant.links import Address, Link
+from sitl_plant.log_server import LogServer
 from sitl_plant.mav import mavlink as mav
 from sitl_plant.mission_server import MissionServer
 from sitl_plant.pacing import Lockstep, RealTime, WallSlots
@@ -47,6 +48,7 @@ class LoopHost(Protocol):
     commands: Commands
     missions: MissionServer
     ftp: FtpServer
+    log_server: LogServer
 
     @property
     def self_paced(self) -> bool: ...  # steps at wall-clock slots (real time, or a failsafe)
@@ -178,6 +180,8 @@ class SelectLoop:
         elif t.startswith("MISSION_"):
             host.missions.handle(m, (link, addr, m.get_srcSystem(), m.get_srcComponent()),
                                  lambda msg: link.send(msg, addr))
+        elif t.startswith("LOG_"):
+            host.log_server.handle(m, link, addr)
         elif t == "FILE_TRANSFER_PROTOCOL" and m.target_system == host.sysid \
                 and m.target_component in (0, host.compid):
             src = (m.get_srcSystem(), m.get_srcComponent())

@@ -9,8 +9,8 @@ import shutil
 
 import numpy as np
 from pyulog import ULog
-from pyulog_tools import pyulog_tools_say_nothing_wrong
 
+from pyulog_tools import pyulog_tools_say_nothing_wrong
 from quadftc.cli import main as quadftc
 from quadftc.lab.flight_data import FlightData
 from quadrotor.airframe import load_airframe

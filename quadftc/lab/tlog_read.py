@@ -4,7 +4,7 @@ where mission time started (``FLIGHT_T0``).
 A tlog holds both directions and every component; only what the autopilot (system 1 by default, component 1) sent
 counts. A ``STATUSTEXT`` carries no time of its own: it is given the newest ``time_boot_ms`` the vehicle had sent
 before it, the time the vehicle said it at, to within one telemetry interval. Chunked texts (MAVLink 2 ``id`` /
-``chunk_seq``) are joined.
+``chunk_seq``) are joined. The tlog holds what the vehicle sent on each of its links: a text is kept once.
 """
 
 from __future__ import annotations
@@ -42,14 +42,21 @@ def read_tlog(path: Path, sysid: int = 1, compid: int = 1) -> TlogFacts:
                 boot_ms = max(boot_ms, int(m.time_boot_ms))
             if t == "STATUSTEXT":
                 text = m.text if isinstance(m.text, str) else m.text.decode("ascii", "replace")
-                tid = getattr(m, "id", 0)
+                tid, seq = getattr(m, "id", 0), getattr(m, "chunk_seq", 0)
                 if tid:
-                    parts = chunks.setdefault(tid, [])
-                    parts.append(text)
+                    # the same chunks come once per link the vehicle sent them on, interleaved: A0 B0 A1 B1
+                    if seq == 0:
+                        chunks[tid] = [text]
+                    elif tid in chunks and len(chunks[tid]) == seq:
+                        chunks[tid].append(text)
+                    else:
+                        continue
                     if len(text) == 50:
                         continue  # more chunks follow
                     text = "".join(chunks.pop(tid))
-                facts.texts.append((boot_ms * 1000, int(m.severity), text))
+                said = (boot_ms * 1000, int(m.severity), text)
+                if said not in facts.texts[-4:]:  # once, though the tlog has it once per link
+                    facts.texts.append(said)
             elif t == "PARAM_VALUE":
                 name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode("ascii", "replace")
                 integer = m.param_type == param_value.INT32

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from pyulog import ULog
-from pyulog_tools import pyulog_tools_say_nothing_wrong
 
+from pyulog_tools import pyulog_tools_say_nothing_wrong
 from quadftc.lab.flight_data import FlightData
 
 pytestmark = pytest.mark.processes

@@ -26,11 +26,14 @@ SQUARE = REPO / "missions" / "square.waypoints"
 
 
 class MavProxy:
-    def __init__(self, master_port: int, basedir: Path, modules: str | None = "wp,param,cmdlong,mode,arm") -> None:
-        """``modules=None``: MAVProxy's own default module set, as a user starts it."""
+    def __init__(self, master_port: int, basedir: Path, modules: str | None = "wp,param,cmdlong,mode,arm",
+                 master: str | None = None) -> None:
+        """``modules=None``: MAVProxy's own default module set, as a user starts it; ``master``: another
+        connection than listening on ``master_port``."""
         exe = Path(sys.executable).with_name("mavproxy.py")
         self.proc = subprocess.Popen(
-            [sys.executable, str(exe), f"--master=udpin:127.0.0.1:{master_port}", f"--state-basedir={basedir}",
+            [sys.executable, str(exe), f"--master={master or f'udpin:127.0.0.1:{master_port}'}",
+             f"--state-basedir={basedir}",
              *([f"--default-modules={modules}"] if modules is not None else [])],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=plant_env(),
             cwd=basedir)

@@ -15,8 +15,8 @@ import pytest
 from plant_flight import arm_and_start, fly, hover_items, upload
 from plant_harness import mavlink
 from pyulog import ULog
-from pyulog_tools import pyulog_tools_say_nothing_wrong
 
+from pyulog_tools import pyulog_tools_say_nothing_wrong
 from quadrotor.airframe import load_airframe
 from sitl_plant.params import PARAM_DEFS
 
