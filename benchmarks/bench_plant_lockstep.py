@@ -61,18 +61,19 @@ def _cpu_s(pid: int) -> float:
     return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def run_process(periods: int, record: bool) -> dict[str, float]:
+def run_process(periods: int, record: bool, extra: tuple[str, ...] = ("--no-log",)) -> dict[str, float]:
+    """``extra``: more plant flags; by default no ULog (benchmarks/bench_ulog.py measures its cost)."""
     gcs, comp = _sock(), _sock()
     tmp = Path(tempfile.mkdtemp())
     args = [sys.executable, "-m", "sitl_plant", "--speed-factor", "0",
             "--gcs", f"udpout:127.0.0.1:{gcs.getsockname()[1]}",
-            "--companion", f"udpout:127.0.0.1:{comp.getsockname()[1]}", "--log-level", "WARNING"]
+            "--companion", f"udpout:127.0.0.1:{comp.getsockname()[1]}", "--log-level", "WARNING", *extra]
     if record:
         args += ["--record", str(tmp / "rec.csv")]
     env = dict(os.environ, PYTHONPATH=str(REPO))
     if os.environ.get("BENCH_PROFILE"):
         args[1:3] = ["-m", "cProfile", "-o", os.environ["BENCH_PROFILE"], "-m", "sitl_plant"]
-    proc = subprocess.Popen(args, env=env)
+    proc = subprocess.Popen(args, env=env, cwd=tmp)
     try:
         gmav = M.MAVLink(None, 255, 190)
         _, plant_gcs = _recv_msg(gcs, gmav, "HEARTBEAT", 30.0)

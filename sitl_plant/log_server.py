@@ -31,6 +31,7 @@ DATA_LEN = 90  # LOG_DATA.data
 PACKETS_PER_TURN = 16
 TURN_S = 0.005  # 16 packets per 5 ms: ~290 kB/s, which MAVProxy's Python parser keeps up with
 ALL = 0xFFFF  # LOG_REQUEST_LIST.end: to the last log
+LOG_REQUESTS = frozenset({"LOG_REQUEST_LIST", "LOG_REQUEST_DATA", "LOG_REQUEST_END", "LOG_ERASE"})
 
 
 @dataclass

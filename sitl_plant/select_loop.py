@@ -23,7 +23,7 @@ from sitl_plant.commands import Commands
 from sitl_plant.framing import parse_hil_actuator_controls
 from sitl_plant.ftp import FtpServer
 from sitl_plant.links import Address, Link
-from sitl_plant.log_server import LogServer
+from sitl_plant.log_server import LOG_REQUESTS, LogServer
 from sitl_plant.mav import mavlink as mav
 from sitl_plant.mission_server import MissionServer
 from sitl_plant.pacing import Lockstep, RealTime, WallSlots
@@ -180,7 +180,7 @@ class SelectLoop:
         elif t.startswith("MISSION_"):
             host.missions.handle(m, (link, addr, m.get_srcSystem(), m.get_srcComponent()),
                                  lambda msg: link.send(msg, addr))
-        elif t.startswith("LOG_"):
+        elif t in LOG_REQUESTS:
             host.log_server.handle(m, link, addr)
         elif t == "FILE_TRANSFER_PROTOCOL" and m.target_system == host.sysid \
                 and m.target_component in (0, host.compid):

@@ -1,0 +1,77 @@
+"""The cost of the vehicle's ULog: lockstep flights through the plant process with and without it, in the same run,
+alternated so that the machine's load falls on both alike (goal: at most 5 % of the flight's wall time).
+
+Each flight is benchmarks/bench_plant_lockstep.py's: the plant against an echo peer that costs almost nothing, so the
+figure is the share of the plant's own time, the largest it can be (a real companion only adds time around it). It
+also times the logger in-process: one FlightUlog sample per control period, the topics due at PX4's intervals.
+
+    .venv/bin/python benchmarks/bench_ulog.py [--periods 10000] [--rounds 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_plant_lockstep import run_process  # noqa: E402
+from mavframe.flight_ulog import FlightUlog, VehicleSample  # noqa: E402
+from quadrotor.airframe import load_airframe  # noqa: E402
+from quadrotor.geodetic import Home  # noqa: E402
+
+
+def logger_in_process(periods: int = 25000) -> float:
+    """Microseconds per control period of FlightUlog alone (due check, sampling what is due, packing)."""
+    af = load_airframe("paper")
+    s = VehicleSample()
+    s.x_true[:] = [0.01, 0.0, -0.02, 0.0, 0.3, 0.0, 1.0, 0.1, 2.0, 0.1, 2.0, 0.0]
+    s.w2[:] = af.hover_w2
+    s.w2_cap[:] = af.w2_max
+    ned = [0.01, 0.02, 1.2, 0.0, 0.0, 0.0, 2.0, 1.0, -2.0, 0.1, 0.1, 0.0]
+    with tempfile.TemporaryDirectory() as d:
+        u = FlightUlog(Path(d) / "b.ulg", 0, Home(), af.w2_max, {"sys_name": "bench"}, [])
+        t0 = time.perf_counter()
+        for k in range(periods):
+            t = k * 4000
+            if u.due(t):
+                s.ned_est = ned
+                u.write(t, s)
+        u.close()
+        return (time.perf_counter() - t0) / periods * 1e6
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--periods", type=int, default=10000)
+    ap.add_argument("--rounds", type=int, default=3)
+    a = ap.parse_args()
+    print(f"FlightUlog in-process: {logger_in_process():.2f} us per 4 ms control period")
+    runs: dict[str, list[dict[str, float]]] = {"without": [], "with": []}
+    with tempfile.TemporaryDirectory() as d:
+        for i in range(a.rounds):
+            order = ("without", "with") if i % 2 == 0 else ("with", "without")
+            for which in order:
+                extra = ("--no-log",) if which == "without" else ("--ulog", str(Path(d) / f"b{i}.ulg"))
+                runs[which].append(run_process(a.periods, False, extra))
+        size = max((p.stat().st_size for p in Path(d).glob("*.ulg")), default=0)
+    wall = {k: statistics.median(r["wall_s"] for r in v) for k, v in runs.items()}
+    cpu = {k: statistics.median(r["cpu_us_per_period"] for r in v) for k, v in runs.items()}
+    for k in ("without", "with"):
+        each = ", ".join(f"{r['wall_s']:.3f}" for r in runs[k])
+        print(f"lockstep {k:7s} ULog: wall {wall[k]:.3f} s for {a.periods} periods (median of {a.rounds}: "
+              f"{each}), plant CPU {cpu[k]:.0f} us/period")
+    print(f"ULog cost: wall {100 * (wall['with'] / wall['without'] - 1):+.1f} %, plant CPU "
+          f"{100 * (cpu['with'] / cpu['without'] - 1):+.1f} % (goal <= 5 %); {size / 1024:.0f} KiB for "
+          f"{a.periods * 0.004:.0f} s of flight; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+
+
+if __name__ == "__main__":
+    main()
