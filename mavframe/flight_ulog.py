@@ -229,6 +229,9 @@ class FlightUlog:
     def close(self) -> None:
         self.writer.close()
 
+    def abandon(self) -> None:
+        self.writer.abandon()
+
 
 def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
     return quaternion_from_euler(float(roll), float(pitch), float(yaw))  # type: ignore[no-any-return]

@@ -160,6 +160,14 @@ class UlogWriter:
             os.close(self._fd)
             self._fd = -1
 
+    def abandon(self) -> None:
+        """Close without writing what the buffer holds (a disk that failed a write): the file keeps its whole
+        messages."""
+        self._buf.clear()
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
     @property
     def closed(self) -> bool:
         return self._fd < 0

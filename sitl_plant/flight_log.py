@@ -16,6 +16,7 @@ told once, as for the record and the tlog; the next arming tries again.
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import logging
 import math
@@ -192,11 +193,8 @@ class FlightLog:
     def _fail(self, exc: OSError) -> None:
         if self.ulog is not None:
             u, self.ulog = self.ulog, None
-            try:
-                u.writer._buf.clear()  # what the buffer held is lost, as a record's is
-                u.close()
-            except OSError:
-                pass
+            with contextlib.suppress(OSError):
+                u.abandon()  # what the buffer held is lost, as a record's is
         self.failure = describe(exc)
         if self.on_failure is not None:
             self.on_failure(self, self.failure)

@@ -7,6 +7,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from quadrotor.cli_paths import PathError, check_output_file
 
@@ -25,8 +26,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from quadftc.lab.flight_data import FlightData
-    from quadftc.lab.tlog_read import read_tlog
-    from quadftc.lab.ulog_export import meta_from_summary, write_flight_ulog
 
     d = Path(args.flight_dir)
     if args.ulog is None and args.mcap is None:
@@ -48,6 +47,21 @@ def run(args: argparse.Namespace) -> int:
             except PathError as exc:
                 print(f"quadftc export: {exc}", file=sys.stderr)
                 return 2
+    try:
+        convert(d, data, summary, paths)
+    except (KeyError, TypeError, ValueError) as exc:
+        print(f"quadftc export: {d / 'summary.json'} lacks the flight's settings: {exc}", file=sys.stderr)
+        return 2
+    for what, path in paths.items():
+        print(f"{what}: {path}")
+    return 0
+
+
+def convert(d: Path, data: Any, summary: dict[str, Any], paths: dict[str, Path]) -> None:
+    """Write ``paths`` ("ulog", "mcap") from a flight directory's rows, summary and tlog (if any)."""
+    from quadftc.lab.tlog_read import read_tlog
+    from quadftc.lab.ulog_export import meta_from_summary, write_flight_ulog
+
     texts: list[tuple[int, int, str]] = []
     params: list[tuple[str, float, bool]] = []
     t0_us = 0
@@ -56,17 +70,10 @@ def run(args: argparse.Namespace) -> int:
         texts = facts.texts
         params = [(n, v, i) for n, (v, i) in facts.params.items()]
         t0_us = 1000 * (facts.flight_t0_ms or 0)
-    try:
-        meta = meta_from_summary(summary, texts, params, t0_us)
-    except (KeyError, TypeError, ValueError) as exc:
-        print(f"quadftc export: {d / 'summary.json'} lacks the flight's settings: {exc}", file=sys.stderr)
-        return 2
+    meta = meta_from_summary(summary, texts, params, t0_us)
     if "ulog" in paths:
         write_flight_ulog(paths["ulog"], data, meta)
-        print(f"ulog: {paths['ulog']}")
     if "mcap" in paths:
         from quadftc.lab.mcap_export import write_flight_mcap
 
         write_flight_mcap(paths["mcap"], data, meta)
-        print(f"mcap: {paths['mcap']}")
-    return 0

@@ -74,6 +74,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None, help="flight directory (default flights/stack-<controller>-g<gamma>)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--mcap", action="store_true", help="also write flight.mcap for Foxglove (docs/records.md); the "
+                                                       "vehicle's ULog is flight.ulg, always")
 
 
 @contextlib.contextmanager
@@ -177,6 +179,10 @@ def run(args: argparse.Namespace) -> int:
         return outcome.code
     s = outcome.summary
     assert s is not None
+    if args.mcap and outcome.data is not None:
+        from quadftc.cli.export import convert
+
+        convert(out, outcome.data, s, {"mcap": out / "flight.mcap"})
     if args.json:
         print(json.dumps(s, indent=2))
     elif "rms_position_error_m" in s:
