@@ -1,18 +1,22 @@
-"""The cost of the vehicle's ULog: lockstep flights through the plant process with and without it, in the same run,
-alternated so that the machine's load falls on both alike (goal: at most 5 % of the flight's wall time).
+"""The cost of the vehicle's ULog, measured side by side in one run, alternated so that the machine's load falls on
+both alike (goal: at most 5 % of a lockstep flight's wall time):
 
-Each flight is benchmarks/bench_plant_lockstep.py's: the plant against an echo peer that costs almost nothing, so the
-figure is the share of the plant's own time, the largest it can be (a real companion only adds time around it). It
-also times the logger in-process: one FlightUlog sample per control period, the topics due at PX4's intervals.
+1. ``quadftc fly`` lockstep flights (plant, companion, ground; the wall time from mission start to end that
+   summary.json reports) with the vehicle's flight.ulg and with ``--no-ulog``;
+2. the plant alone against an echo peer that costs almost nothing (benchmarks/bench_plant_lockstep.py), the worst
+   case: there the logging is all on the critical path, where in a flight it overlaps the companion's computing;
+3. the logger in-process: one FlightUlog sample per control period, the topics due at PX4's intervals.
 
-    .venv/bin/python benchmarks/bench_ulog.py [--periods 10000] [--rounds 3]
+    .venv/bin/python benchmarks/bench_ulog.py [--duration 20] [--periods 10000] [--rounds 3]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -48,12 +52,33 @@ def logger_in_process(periods: int = 25000) -> float:
         return (time.perf_counter() - t0) / periods * 1e6
 
 
+def fly_wall_s(duration: float, out: Path, ulog: bool) -> float:
+    r = subprocess.run([sys.executable, "-m", "quadftc", "fly", "--duration", str(duration), "--no-plots",
+                        "--no-progress", "--out", str(out), *([] if ulog else ["--no-ulog"])], cwd=REPO,
+                       env=dict(os.environ, PYTHONPATH=str(REPO)), capture_output=True, text=True, timeout=600)
+    if r.returncode != 0:
+        raise RuntimeError(f"quadftc fly failed: {r.stderr[-2000:]}")
+    assert (out / "flight.ulg").exists() == ulog
+    return float(json.loads((out / "summary.json").read_text())["wall_time_s"])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=20.0, help="mission seconds of each quadftc fly")
     ap.add_argument("--periods", type=int, default=10000)
     ap.add_argument("--rounds", type=int, default=3)
     a = ap.parse_args()
     print(f"FlightUlog in-process: {logger_in_process():.2f} us per 4 ms control period")
+    flights: dict[str, list[float]] = {"without": [], "with": []}
+    with tempfile.TemporaryDirectory() as d:
+        for i in range(a.rounds):
+            for which in (("without", "with") if i % 2 == 0 else ("with", "without")):
+                flights[which].append(fly_wall_s(a.duration, Path(d) / f"{which}{i}", which == "with"))
+    fw = {k: statistics.median(v) for k, v in flights.items()}
+    for k in ("without", "with"):
+        print(f"quadftc fly {a.duration:g} s lockstep {k:7s} ULog: wall {fw[k]:.2f} s (median of {a.rounds}: "
+              f"{', '.join(f'{v:.2f}' for v in flights[k])})")
+    print(f"ULog cost in a flight: wall {100 * (fw['with'] / fw['without'] - 1):+.1f} % (goal <= 5 %)")
     runs: dict[str, list[dict[str, float]]] = {"without": [], "with": []}
     with tempfile.TemporaryDirectory() as d:
         for i in range(a.rounds):

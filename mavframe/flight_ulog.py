@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,7 +29,6 @@ from quadrotor.wire import encode_standard_into
 SYNC_INTERVAL_US = 1_000_000  # a sync marker and a flush a second (a reader resumes at a sync after a bad stretch)
 _TRUTH = ("vehicle_local_position_groundtruth", "vehicle_global_position_groundtruth", "vehicle_attitude_groundtruth",
           "vehicle_angular_velocity_groundtruth")
-_ESTIMATE = ("vehicle_local_position", "vehicle_global_position", "vehicle_attitude", "vehicle_angular_velocity")
 _SAMPLED = tuple(t.name for t in px4.TOPICS if px4.INTERVAL_MS[t.name] > 0)
 _NAN4 = (math.nan,) * 4
 
@@ -89,12 +88,24 @@ class FlightUlog:
             if default != value:
                 w.default_param(name, default, integer)
         self.ids = {t.name: w.subscribe(t.name) for t in px4.TOPICS}
-        self.interval_us = {n: px4.INTERVAL_MS[n] * 1000 for n in _SAMPLED}
-        self.next_us = dict.fromkeys(_SAMPLED, start_us)
+        # the periodic topics as parallel lists, fastest first: write() is on the plant's control loop
+        names = sorted(_SAMPLED, key=lambda n: px4.INTERVAL_MS[n])
+        self._index = {n: i for i, n in enumerate(names)}
+        self._order = range(len(names))
+        self._every = [px4.INTERVAL_MS[n] * 1000 for n in names]
+        self._due_at = [start_us] * len(names)
+        self._msg_ids = [self.ids[n] for n in names]
+        self._build = [self._builder(n) for n in names]
+        self._s = VehicleSample()
+        self._t = start_us
+        self._truth: list[float] | None = None
+        self._est: list[float] | None = None
         self._next = start_us
+        self._ref = (True, True, start_us, home.lat_deg, home.lon_deg, home.alt_m)  # xy/z_global, the origin
         self._next_sync = start_us + SYNC_INTERVAL_US
         self.status_now = Status()
         self._status_next = {n: 0 for n in px4.REPUBLISH_MS}
+        self._status_due = 0
         self.fault = FaultState()
         self._ned = np.empty(12)
         self._ned_est = np.empty(12)
@@ -103,61 +114,81 @@ class FlightUlog:
     # -- the periodic topics ---------------------------------------------------------------------------------
     def restart_schedule(self, t_us: int) -> None:
         """Every periodic topic due at ``t_us`` (a flight's start), then at its intervals from there."""
-        self.next_us = dict.fromkeys(_SAMPLED, t_us)
+        self._due_at = [t_us] * len(self._due_at)
         self._next = t_us
 
     def due(self, t_us: int) -> bool:
         return t_us >= self._next
 
     def write(self, t_us: int, s: VehicleSample) -> None:
-        due = [n for n in _SAMPLED if t_us >= self.next_us[n]]
+        nxt, every = self._due_at, self._every
+        due = [i for i in self._order if t_us >= nxt[i]]
         if not due:
             return
-        for n in due:
-            nxt = self.next_us[n] + self.interval_us[n]
-            self.next_us[n] = nxt if nxt > t_us else t_us + self.interval_us[n]
-        self._next = min(self.next_us.values())
-        w, ids = self.writer, self.ids
-        if any(n in _TRUTH for n in due):
-            encode_standard_into(s.x_true, self._ned)
-        if any(n in _ESTIMATE for n in due):
-            if s.ned_est is not None:
-                self._ned_est[:] = s.ned_est
-            else:
-                encode_standard_into(s.x_true if s.x_est is None else s.x_est, self._ned_est)
-        for n in due:
-            if n.startswith("vehicle_local_position") and not n.endswith("setpoint"):
-                w.data(ids[n], self._local(t_us, self._ned if n in _TRUTH else self._ned_est))
-            elif n.startswith("vehicle_global_position"):
-                e = self._ned_est
-                enu = s.x_true[[8, 6, 10]] if n in _TRUTH else (e[7], e[6], -e[8])
-                w.data(ids[n], self._global(t_us, enu))
-            elif n.startswith("vehicle_attitude") and not n.endswith("setpoint"):
-                if n in _TRUTH:  # the truth's quaternion from the float64 angles; the estimate's as telemetry has it
-                    x = s.x_true
-                    angles = euler_enu_to_ned(float(x[0]), float(x[2]), float(x[4]))
-                else:
-                    angles = (self._ned_est[0], self._ned_est[1], self._ned_est[2])
-                w.data(ids[n], (t_us, t_us, *_quaternion(*angles)))
-            elif n.startswith("vehicle_angular_velocity"):
-                ned = self._ned if n in _TRUTH else self._ned_est
-                w.data(ids[n], (t_us, t_us, ned[3], ned[4], ned[5]))
-            else:
-                w.data(ids[n], self._other(n, t_us, s))
+        for i in due:
+            n = nxt[i] + every[i]
+            nxt[i] = n if n > t_us else t_us + every[i]
+        self._next = min(nxt)
+        self._s, self._t = s, t_us
+        self._truth = self._est = None
+        w, ids, build = self.writer, self._msg_ids, self._build
+        for i in due:
+            w.data(ids[i], build[i]())
         self.samples += 1
-        if t_us >= self._next_sync:
+        if t_us >= self._next_sync or w.over_limit():
             w.sync()
             w.flush()  # on disk at least once a second of flight: a killed process loses at most that
             self._next_sync = t_us + SYNC_INTERVAL_US
-        for name, every in px4.REPUBLISH_MS.items():
-            if t_us >= self._status_next[name]:
-                self._publish(name, t_us, every)
+        if t_us >= self._status_due:
+            for name, every_ms in px4.REPUBLISH_MS.items():
+                if t_us >= self._status_next[name]:
+                    self._publish(name, t_us, every_ms)
 
-    def _local(self, t_us: int, ned: np.ndarray) -> tuple[object, ...]:
-        h = self.home
-        x, y, z, vx, vy, vz = ned[6], ned[7], ned[8], ned[9], ned[10], ned[11]
-        return (t_us, t_us, True, True, True, True, x, y, z, vx, vy, vz, vz, ned[2], True, True, self.start_us,
-                h.lat_deg, h.lon_deg, h.alt_m, -z, True)
+    def due_any(self, t_us: int, names: tuple[str, ...]) -> bool:
+        """Whether one of ``names`` is due at ``t_us`` (a caller fills what only they need, only then)."""
+        return any(t_us >= self._due_at[self._index[n]] for n in names)
+
+    # the values of one sample, computed once per write and only if a topic due needs them (Python floats: packing
+    # numpy scalars costs twice as much)
+    def _truth_ned(self) -> list[float]:
+        if self._truth is None:
+            encode_standard_into(self._s.x_true, self._ned)
+            self._truth = self._ned.tolist()
+        return self._truth
+
+    def _est_ned(self) -> list[float]:
+        if self._est is None:
+            s = self._s
+            if s.ned_est is not None:
+                self._est = list(s.ned_est)
+            else:
+                encode_standard_into(s.x_true if s.x_est is None else s.x_est, self._ned_est)
+                self._est = self._ned_est.tolist()
+        return self._est
+
+    def _builder(self, n: str) -> Callable[[], tuple[object, ...]]:
+        truth = n in _TRUTH
+        ned = self._truth_ned if truth else self._est_ned
+        if n in ("vehicle_local_position", "vehicle_local_position_groundtruth"):
+            return lambda: self._local(self._t, ned())
+        if n in ("vehicle_global_position", "vehicle_global_position_groundtruth"):
+            if truth:
+                return lambda: self._global(self._t, self._s.x_true[[8, 6, 10]].tolist())
+            return lambda: self._global(self._t, (lambda e: (e[7], e[6], -e[8]))(ned()))
+        if n == "vehicle_attitude_groundtruth":  # the truth's quaternion from the float64 angles
+            def attitude_truth() -> tuple[object, ...]:
+                x = self._s.x_true
+                return (self._t, self._t, *_quaternion(*euler_enu_to_ned(float(x[0]), float(x[2]), float(x[4]))))
+            return attitude_truth
+        if n == "vehicle_attitude":  # the estimate's as the telemetry has it
+            return lambda: (self._t, self._t, *_quaternion(*ned()[0:3]))
+        if n in ("vehicle_angular_velocity", "vehicle_angular_velocity_groundtruth"):
+            return lambda: (self._t, self._t, *ned()[3:6])
+        return lambda: self._other(n, self._t, self._s)
+
+    def _local(self, t_us: int, ned: list[float]) -> tuple[object, ...]:
+        x, y, z, vx, vy, vz = ned[6:12]
+        return (t_us, t_us, True, True, True, True, x, y, z, vx, vy, vz, vz, ned[2], *self._ref, -z, True)
 
     def _global(self, t_us: int, enu: Any) -> tuple[object, ...]:
         lat, lon, alt = enu_to_geodetic(float(enu[0]), float(enu[1]), float(enu[2]), self.home)
@@ -175,7 +206,7 @@ class FlightUlog:
             yaw = math.nan if math.isnan(psi) else euler_enu_to_ned(0.0, 0.0, psi)[2]
             return t_us, nn, e, -u, vn, ve, -vu, yaw
         if n == "actuator_motors":
-            norm = (s.w2 / self.w2_max).tolist()
+            norm = (s.w2 * (1.0 / self.w2_max)).tolist()
             return (t_us, t_us, 0, *norm, *(math.nan,) * 8)
         if n == "actuator_outputs":
             pwm = [1000.0 + round(1000.0 * min(1.0, max(0.0, v))) for v in (s.w2 / self.w2_max).tolist()]
@@ -215,6 +246,7 @@ class FlightUlog:
         else:
             self.writer.data(self.ids[name], (t_us, False, st.landed, st.maybe_landed, st.landed))
         self._status_next[name] = t_us + every_ms * 1000
+        self._status_due = min(self._status_next.values())
 
     def text(self, t_us: int, level: int, text: str) -> None:
         """A logged string at MAVLink severity ``level`` (what the vehicle says in STATUSTEXT)."""

@@ -120,10 +120,13 @@ class UlogWriter:
         return msg_id
 
     def data(self, msg_id: int, values: Sequence[object]) -> None:
+        """A sample. Kept in the buffer until :meth:`flush` or the next other message passes ``buffer_bytes`` (the
+        caller flushes at least once a second: FlightUlog's sync)."""
         p = self._packers[msg_id]
         self._buf += p.pack(p.size - 3, 0x44, msg_id, *values)  # 0x44: 'D'
-        if len(self._buf) >= self._limit:
-            self.flush()
+
+    def over_limit(self) -> bool:
+        return len(self._buf) >= self._limit
 
     def log(self, level: int, t_us: int, text: str) -> None:
         """A logged string ('L') at syslog ``level`` 0 (emergency) - 7 (debug), as MAVLink's severities."""

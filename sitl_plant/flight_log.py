@@ -40,6 +40,9 @@ log = logging.getLogger("sitl_plant")
 
 VERSION = (0, 1, 0)  # as AUTOPILOT_VERSION's flight_sw_version
 _INTEGER = {d.name: d.integer for d in PARAM_DEFS}
+_SETPOINTS = ("vehicle_local_position_setpoint", "trajectory_setpoint")
+_STATUS_CHECK = ("vehicle_local_position_groundtruth",)  # every 20 ms
+_FAULT = ("sim_fault", "failure_detector_status")
 
 
 class LogHost(Protocol):
@@ -239,7 +242,9 @@ class FlightLog:
         s.w2_cap = v.w2_cap
         s.wind = v.air_velocity
         sp = s.setpoint
-        if target is not None:
+        if not u.due_any(t, _SETPOINTS):
+            pass  # not needed this period (np.interp is a tenth of the log's cost)
+        elif target is not None:
             sp[:] = (target.y, target.x, -target.z, target.vy, target.vx, -target.vz, math.pi / 2 - target.yaw)
         elif schedule is not None:
             tm = (v.t_us - offset_us) * 1e-6
@@ -250,8 +255,10 @@ class FlightLog:
             sp[6] = np.interp(tm, schedule.times, schedule.yaw)
         else:
             sp[:] = np.nan
-        self._status_now()
-        self._fault()
+        if u.due_any(t, _STATUS_CHECK):
+            self._status_now()  # a change is logged within 20 ms of mission time (and at once on arming)
+        if u.due_any(t, _FAULT):
+            self._fault()
         try:
             u.write(t, s)
         except OSError as exc:

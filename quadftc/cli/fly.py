@@ -51,6 +51,8 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
                         "digits, a passphrase or @FILE): the plant's --companion-signing-key, the companion's "
                         "--signing-key [off]")
     g.add_argument("--no-progress", action="store_true", help="no progress on stderr")
+    g.add_argument("--no-ulog", action="store_true",
+                   help="the vehicle writes no flight.ulg (sitl_plant --no-log; benchmarks/bench_ulog.py)")
     g.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
                    help="the daemons' log level (their logs go to OUT/logs/)")
     c = p.add_argument_group("an already-running vehicle")
@@ -152,7 +154,8 @@ def fly_options(args: argparse.Namespace, out: Path, label: str = "fly"):  # -> 
                       companion_record=args.companion_record, heartbeat_timeout_s=args.heartbeat_timeout,
                       wall_timeout_s=args.wall_timeout, end_action=args.end_action, plots=not args.no_plots,
                       progress=not args.no_progress, mqtt=args.mqtt, log_level=args.log_level, label=label,
-                      signing_key=args.signing_key, companion_mqtt_flags=tuple(mqtt_flags))
+                      signing_key=args.signing_key, companion_mqtt_flags=tuple(mqtt_flags),
+                      ulog=not args.no_ulog)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -64,6 +64,7 @@ class FlyOptions:
     companion_mqtt_flags: tuple[str, ...] = ()  # who the companion obeys on MQTT (--command-key, anonymous)
     log_level: str = "INFO"
     label: str = "fly"
+    ulog: bool = True  # the vehicle's ULog as flight.ulg (sitl_plant --ulog), else none (--no-log)
 
 
 @dataclass
@@ -163,7 +164,7 @@ class FlightRunner:
         cport = free_udp_port()
         o = self.opts
         self.children.start("plant", "sitl_plant", plant_args(self.sc, self.gcs.local_port, cport, self.out,
-                                                               o.realtime, o.log_level, o.signing_key))
+                                                               o.realtime, o.log_level, o.signing_key, o.ulog))
         self.children.start("companion", "companion", [*companion_args(self.sc, cport, self.out, o.mqtt,
                                                                        o.log_level, o.signing_key),
                                                         *o.companion_mqtt_flags])

@@ -46,7 +46,7 @@ def _num(v: float) -> str:
 
 
 def plant_args(sc: Scenario, gcs_port: int, companion_port: int, out: Path, realtime: bool,
-               log_level: str, signing_key: str | None = None) -> list[str]:
+               log_level: str, signing_key: str | None = None, ulog: bool = True) -> list[str]:
     h = sc.home
     # the plant flies the true airframe; the companion keeps the nominal one
     plant_airframe = sc.mismatch.plant_airframe or sc.airframe
@@ -56,7 +56,7 @@ def plant_args(sc: Scenario, gcs_port: int, companion_port: int, out: Path, real
          f"--companion=udpout:127.0.0.1:{companion_port}", f"--state-rate={_num(sc.timing.control_rate_hz)}",
          f"--physics-rate={_num(sc.timing.physics_rate_hz)}", f"--home={_num(h.lat_deg)},{_num(h.lon_deg)},"
          f"{_num(h.alt_m)}", f"--record={out / 'plant.csv'}", f"--tlog={out / 'plant.tlog'}",
-         f"--ulog={out / 'flight.ulg'}",
+         f"--ulog={out / 'flight.ulg'}" if ulog else "--no-log",
          f"--stats={out / 'plant-stats.json'}", f"--log-level={log_level}", "--realtime" if realtime else "--lockstep",
          "--speed-factor=0"]
     f = sc.fault
