@@ -148,9 +148,15 @@ class UlogWriter:
         if self._fd < 0 or not self._buf:
             return
         done = 0
-        with memoryview(self._buf) as view:
-            while done < len(view):
-                done += os.write(self._fd, view[done:])
+        try:
+            with memoryview(self._buf) as view:
+                while done < len(view):
+                    done += os.write(self._fd, view[done:])
+        except OSError:
+            # a full disk takes part of the buffer, then refuses: cut the file back to the messages it had whole
+            # (truncating needs no space)
+            os.ftruncate(self._fd, self.bytes_written)
+            raise
         self.bytes_written += done
         self._buf.clear()
 

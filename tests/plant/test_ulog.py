@@ -19,6 +19,7 @@ from pyulog import ULog
 from pyulog_tools import pyulog_tools_say_nothing_wrong
 from quadrotor.airframe import load_airframe
 from sitl_plant.params import PARAM_DEFS
+from small_disk import small_disk
 
 pytestmark = pytest.mark.processes
 M = mavlink
@@ -162,3 +163,20 @@ def test_sigkill_leaves_a_log_readable_to_its_last_whole_message(start_plant, tm
     gt = next(d.data for d in u.data_list if d.name == "vehicle_local_position_groundtruth")
     assert (gt["timestamp"][-1] - gt["timestamp"][0]) >= 2_000_000  # at least two seconds on disk
     assert not math.isnan(float(gt["z"][-1]))
+
+
+def test_a_full_disk_costs_the_ulog_not_the_flight(start_plant, tmp_path):
+    with small_disk(tmp_path / "disk", 48) as disk:
+        ulg = disk / "f.ulg"
+        p = start_plant("--ulog", str(ulg))
+        g, c = p.gcs, p.comp
+        assert upload(g, hover_items()) == M.MAV_MISSION_ACCEPTED
+        arm_and_start(g)
+        seen = fly(c, 1500)  # 6 s: about 110 KiB of ULog for a 48 KiB disk
+        assert [s.hsq.time_usec for s in seen] == [k * 4000 for k in range(1500)]  # not one period lost
+        _, text = g.expect_text("storage: ulog f.ulg", 5.0)
+        assert "ENOSPC" in text and "flight goes on" in text
+        assert p.stop() == 0 and "Traceback" not in p.log()
+        assert message_boundaries_reach_the_end(ulg) > 0  # cut back to its whole messages
+        gt = next(d.data for d in ULog(str(ulg)).data_list if d.name == "vehicle_local_position_groundtruth")
+        assert 0 < len(gt["timestamp"]) < 1500 // 5
