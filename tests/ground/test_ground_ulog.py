@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 from pyulog import ULog
 
 from pyulog_tools import pyulog_tools_say_nothing_wrong
@@ -17,7 +18,7 @@ pytestmark = pytest.mark.processes
 def test_fly_writes_flight_ulg_and_export_converts_the_directory(tracker, tmp_path):
     out = tmp_path / "fly"
     r = tracker.quadftc(["fly", "--duration", "4", "--gamma", "0.2", "--fault-time", "2", "--out", str(out),
-                         "--no-plots"], out)
+                         "--no-plots", "--mcap"], out)
     assert r.code == 0, r.stderr
     ulg = out / "flight.ulg"
     pyulog_tools_say_nothing_wrong(ulg, tmp_path / "csv")
@@ -53,3 +54,8 @@ def test_fly_writes_flight_ulg_and_export_converts_the_directory(tracker, tmp_pa
         np.testing.assert_array_equal(a, b, err_msg=f)
     assert e.initial_parameters["SIM_FAULT_GAMMA"] == pytest.approx(0.2)
     assert any(m.message.startswith("fault: motor 1 hard-over") for m in e.logged_messages)
+    # --mcap: flight.mcap beside it, on the same clock (FLIGHT_T0 from the tlog): mcap's reader opens it
+    with open(out / "flight.mcap", "rb") as f:
+        tf = [(m.log_time, m.data) for _, c, m in make_reader(f).iter_messages(topics=["/tf"])]
+    assert len(tf) == len(data.t) and tf[0][0] == 1000 * t0
+
