@@ -104,6 +104,10 @@ def fuzz_datagrams(rng: random.Random, n: int) -> list[bytes]:
     return out
 
 
+def from_vehicle(m) -> bool:
+    return m.get_srcSystem() == 1 and m.get_srcComponent() == 1
+
+
 def test_fuzz_every_port(start_plant):
     listen = free_udp_port()
     p = start_plant("--gcs-listen", f"udpin:127.0.0.1:{listen}")
@@ -128,18 +132,20 @@ def test_fuzz_every_port(start_plant):
     assert p.proc.poll() is None, p.log()
     # still answering, state unharmed
     g.drain()
-    hb = g.expect("HEARTBEAT", 3.0)
+    # the plant routes what other systems send, and a fuzzed datagram can be a valid frame of system 77's: read the
+    # vehicle's own answers only
+    hb = g.expect("HEARTBEAT", 3.0, cond=from_vehicle)
     assert hb.system_status == M.MAV_STATE_STANDBY and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
     g.send(M.MAVLink_param_request_list_message(1, 1))
     after = {}
     while len(after) < 6:
-        pv = g.expect("PARAM_VALUE")
+        pv = g.expect("PARAM_VALUE", cond=from_vehicle)
         after[pv.param_id] = pv.param_value
     assert after == before
     g.send(M.MAVLink_mission_request_list_message(1, 1, 0))
-    assert g.expect("MISSION_COUNT").count == 3
+    assert g.expect("MISSION_COUNT", cond=from_vehicle).count == 3
     g.send(M.MAVLink_mission_request_int_message(1, 1, 1, 0))
-    assert g.expect("MISSION_ITEM_INT").z == 3.0
+    assert g.expect("MISSION_ITEM_INT", cond=from_vehicle).z == 3.0
     # and the companion link still flies
     arm_and_start(g)
     seen = fly(c, 25)
