@@ -27,6 +27,11 @@ class UnknownLawError(LawError):
     pass
 
 
+def is_policy_spec(name: str) -> bool:
+    """``path/to/policy.npz``: a learned policy file (quadlaws.policy)."""
+    return isinstance(name, str) and name.endswith(".npz")
+
+
 def is_file_spec(name: str) -> bool:
     path, sep, obj = name.rpartition(":")
     return bool(sep) and path.endswith(".py") and bool(obj)
@@ -49,7 +54,7 @@ def law_names() -> list[str]:
 
 def unknown(name: object) -> UnknownLawError:
     return UnknownLawError(f"controller {name!r} is not known; allowed: {', '.join(law_names())} (the registered "
-                           "laws: quadftc laws) or path/to/file.py:OBJECT")
+                           "laws: quadftc laws), path/to/file.py:OBJECT or path/to/policy.npz")
 
 
 def _source_of(ep: EntryPoint) -> str:
@@ -96,6 +101,8 @@ def _load_file(spec: str) -> Law:
 
 def canonical(name: str) -> str:
     """A law's name as it travels to other processes: a file spec with its absolute path."""
+    if is_policy_spec(name):
+        return str(Path(name).expanduser().resolve())
     if is_file_spec(name):
         path, _, obj = name.rpartition(":")
         return f"{Path(path).expanduser().resolve()}:{obj}"
@@ -109,6 +116,10 @@ def get_law(name: str) -> Law:
         raise unknown(name)
     if is_file_spec(name):
         return _load_file(name)
+    if is_policy_spec(name):  # a learned policy (quadlaws.policy): its name is the file's absolute path
+        from quadlaws.policy import policy_law
+
+        return policy_law(canonical(name))
     ep = _entry_points().get(name)
     if ep is None:
         raise unknown(name)
@@ -127,4 +138,6 @@ def label(name: str) -> str:
     if is_file_spec(name):
         path, _, obj = name.rpartition(":")
         return f"{Path(path).stem}.{obj}"
+    if is_policy_spec(name):
+        return Path(name).stem
     return name
