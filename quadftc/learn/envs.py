@@ -39,7 +39,7 @@ def make_config(scenario: dict[str, Any] | None = None, randomise: dict[str, Any
 def _spaces(fleet: Fleet) -> tuple[spaces.Box, spaces.Box]:
     lo, hi = observation_bounds(fleet.config.horizons)
     return (spaces.Box(lo, hi, dtype=np.float64),
-            spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32))
+            spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float64))
 
 
 def _metadata(fleet: Fleet) -> dict[str, Any]:
