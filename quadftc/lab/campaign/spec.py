@@ -28,6 +28,7 @@ import numpy as np
 import yaml
 
 from quadftc.lab.scenario import Scenario, ScenarioError, add_scenario_arguments, scenario_from_args
+from quadlaws.registry import get_law, is_policy_spec
 
 TOP_KEYS = ("base", "laws", "axes", "seed", "samples")
 ALIASES = {"motor": "fault_motor", "law": "controller"}
@@ -243,9 +244,11 @@ def parse_spec(doc: Any, laws_known: tuple[str, ...] | None = None) -> Spec:
         laws_doc = [laws_doc]
     if not isinstance(laws_doc, list) or not laws_doc:
         raise SpecError(f"laws: {laws_doc!r} is not allowed; allowed: a list of {', '.join(known)}")
+    laws_doc = [_policy_law(f"laws[{i}]", law) for i, law in enumerate(laws_doc)]
     for i, law in enumerate(laws_doc):
-        if law not in known:
-            raise SpecError(f"laws[{i}]: {law!r} is not a known law; allowed: {', '.join(known)}")
+        if law not in known and not is_policy_spec(law):
+            raise SpecError(f"laws[{i}]: {law!r} is not a known law; allowed: {', '.join(known)} or a policy "
+                            "file (path/to/policy.npz)")
     if len(set(laws_doc)) != len(laws_doc):
         raise SpecError(f"laws: repeated laws {laws_doc!r}; allowed: distinct laws")
     axes_doc = doc.get("axes") or {}
@@ -273,6 +276,16 @@ def parse_spec(doc: Any, laws_known: tuple[str, ...] | None = None) -> Spec:
     if spec.n_flights > 100_000_000:
         raise SpecError(f"axes: {spec.n_flights} flights; allowed at most 100 000 000")
     return spec
+
+
+def _policy_law(where: str, law: Any) -> Any:
+    """A learned policy's file (quadlaws.policy) by its absolute path, as it travels to the workers; checked now."""
+    if not (isinstance(law, str) and is_policy_spec(law)):
+        return law
+    try:
+        return get_law(law).name
+    except ValueError as exc:
+        raise SpecError(f"{where}: {exc}") from None
 
 
 def _known_laws() -> tuple[str, ...]:
