@@ -96,19 +96,26 @@ class QuadEnv(gym.Env):
 
 class QuadVectorEnv(VectorEnv):
     """``num_envs`` vehicles stepped together by one compiled call a control period, each with its own scenario
-    (EnvConfig.randomise, drawn per episode from the seed), Gymnasium 1.x next-step autoreset: the step after one
-    that ended a vehicle's episode resets it (its action ignored) and returns its first observation, reward 0,
-    neither flag. ``info`` holds arrays: the fault's ground truth and the reward's terms for every vehicle."""
+    (EnvConfig.randomise, drawn per episode from the seed), Gymnasium 1.x next-step autoreset by default: the step
+    after one that ended a vehicle's episode resets it (its action ignored) and returns its first observation,
+    reward 0, neither flag. ``autoreset_mode="SameStep"`` resets it in the step that ends it instead (its last
+    observation in ``info["final_obs"]``), as stable-baselines3's vector environments do. ``info`` holds arrays:
+    the fault's ground truth and the reward's terms for every vehicle."""
 
     metadata: ClassVar[dict[str, Any]] = {"autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, threads: bool = True, **config: Any) -> None:
+    def __init__(self, num_envs: int = 1, threads: bool = True, autoreset_mode: str | AutoresetMode = "NextStep",
+                 **config: Any) -> None:
+        mode = AutoresetMode(autoreset_mode)
+        if mode == AutoresetMode.DISABLED:
+            raise ValueError("autoreset_mode Disabled is not offered; allowed: NextStep (the default), SameStep")
+        self.autoreset_mode = mode
         self.fleet = Fleet(num_envs, make_config(**config), threads=threads)
         self.num_envs = num_envs
         self.single_observation_space, self.single_action_space = _spaces(self.fleet)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self.metadata = {**_metadata(self.fleet), "autoreset_mode": AutoresetMode.NEXT_STEP}
+        self.metadata = {**_metadata(self.fleet), "autoreset_mode": mode}
         self.render_mode = None
         self._mask = np.ones(num_envs, dtype=np.bool_)
 
@@ -129,4 +136,19 @@ class QuadVectorEnv(VectorEnv):
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         f = self.fleet
         f.step(actions, self.np_random)
-        return f.obs.copy(), f.reward.copy(), f.terminated.copy(), f.truncated.copy(), self._info()
+        obs, info = f.obs.copy(), self._info()
+        rew, term, trunc = f.reward.copy(), f.terminated.copy(), f.truncated.copy()
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and f.pending.any():
+            # Gymnasium's same-step convention: the ended vehicles' last observation and info under final_obs and
+            # final_info, their first of the next episode in obs
+            ended = f.pending != 0.0
+            final_obs = np.empty(self.num_envs, dtype=object)
+            for i in np.flatnonzero(ended):
+                final_obs[i] = obs[i].copy()
+            final_info = {**info}
+            f.reset_ended(self.np_random)
+            obs[ended] = f.obs[ended]
+            info = {**self._info(), **{k: v for k, v in final_info.items() if k.startswith("reward_")}}
+            info.update({"final_obs": final_obs, "_final_obs": ended, "final_info": final_info,
+                         "_final_info": ended})
+        return obs, rew, term, trunc, info

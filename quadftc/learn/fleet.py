@@ -110,14 +110,14 @@ class Fleet:
             self.plant_w2[i] = ep.plant_w2
             self.truth[i] = ep.truth
 
-    def _call(self, actions: np.ndarray) -> None:
+    def _call(self, actions: np.ndarray, resets_only: bool = False) -> None:
         (n_steps, period_us, n_sub, iface, mix, minv, w2_max, lim, crit, dt, times, points, yaws, ref_mode,
          weights) = self._consts
-        args = (actions, self.pending, n_steps, period_us, n_sub, iface, mix, minv, w2_max, lim, crit, dt, times,
-                   points, yaws, ref_mode, weights, self.faults, self.worlds, self.plant_p, self.plant_mix,
-                   self.plant_w2, self.x, self.xm, self.xs, self.wmot, self.k, self.wst, self.status, self.cst,
-                   self.out, self.acc, self.steps, self.act_prev, self.obs, self.reward, self.terms,
-                   self.terminated, self.truncated)
+        args = (resets_only, actions, self.pending, n_steps, period_us, n_sub, iface, mix, minv, w2_max, lim, crit,
+                dt, times, points, yaws, ref_mode, weights, self.faults, self.worlds, self.plant_p, self.plant_mix,
+                self.plant_w2, self.x, self.xm, self.xs, self.wmot, self.k, self.wst, self.status, self.cst,
+                self.out, self.acc, self.steps, self.act_prev, self.obs, self.reward, self.terms, self.terminated,
+                self.truncated)
         if self.threads:
             fleet_step(*args)
         else:
@@ -137,6 +137,16 @@ class Fleet:
         if ended.size and self.sampler.axes:
             self._draw(rng, ended)
         self._call(np.ascontiguousarray(actions, dtype=float))
+
+    def reset_ended(self, rng: np.random.Generator) -> np.ndarray:
+        """Start the next episode now for the vehicles whose episode ended in the last step, leaving the others as
+        they are (same-step autoreset); returns their indices."""
+        ended = np.flatnonzero(self.pending)
+        if ended.size:
+            if self.sampler.axes:
+                self._draw(rng, ended)
+            self._call(self._zero_actions, resets_only=True)
+        return ended
 
     @property
     def time_s(self) -> np.ndarray:

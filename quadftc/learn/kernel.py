@@ -54,16 +54,17 @@ def measure_and_observe(i: int, step: int, period_us: float, x: np.ndarray, wv: 
 
 
 @borrowing_kernel
-def fleet_range(lo, hi, actions, pending, n_steps, period_us, n_sub, iface, mix, minv, w2_max, lim, crit, dt, times,
-                points, yaws, ref_mode, weights, faults, worlds, plant_p, plant_mix, plant_w2, x, xm, xs, wmot, k, wst,
-                status, cst, out, acc, steps, act_prev, obs, reward, terms, terminated, truncated):
+def fleet_range(lo, hi, resets_only, actions, pending, n_steps, period_us, n_sub, iface, mix, minv, w2_max, lim, crit,
+                dt, times, points, yaws, ref_mode, weights, faults, worlds, plant_p, plant_mix, plant_w2, x, xm, xs,
+                wmot, k, wst, status, cst, out, acc, steps, act_prev, obs, reward, terms, terminated, truncated):
     """One control period of every vehicle: a vehicle with ``pending`` set is reset instead (its state, world
     state, controller state and verdict back to the start; its scenario rows as the caller left them) and
     observed at t = 0, with reward 0 and neither flag set; every other one flies ``actions[i]`` (in [-1, 1]^4,
     quadlaws.policy.command) for one period, is judged by the verdict (``terminated``: a crash by its criteria;
     ``truncated``: the mission's end) and observed at the next period. ``pending`` comes back set for the
-    vehicles that ended. Vehicles ``lo`` to ``hi`` - 1, on one thread, without reference counting (as the batch's
-    vehicle loop: quadrotor.jit.borrowing_kernel)."""
+    vehicles that ended. With ``resets_only`` the pending vehicles are reset and the others left as they are (the
+    same-step autoreset's second call). Vehicles ``lo`` to ``hi`` - 1, on one thread, without reference counting
+    (as the batch's vehicle loop: quadrotor.jit.borrowing_kernel)."""
     mode = int(iface[H_ACTION])
     for i in range(lo, hi):
         if pending[i] != 0.0:
@@ -93,6 +94,8 @@ def fleet_range(lo, hi, actions, pending, n_steps, period_us, n_sub, iface, mix,
             truncated[i] = False
             measure_and_observe(i, 0, period_us, x, worlds, wst, xs, xm, times, points, yaws, ref_mode, cst, out,
                                 iface, obs)
+            continue
+        if resets_only:
             continue
         step = steps[i]
         t = (step * period_us) / 1e6
@@ -164,13 +167,13 @@ CHUNK = 16  # vehicles a thread takes at a time
 
 
 @parallel_kernel
-def fleet_step(actions, pending, n_steps, period_us, n_sub, iface, mix, minv, w2_max, lim, crit, dt, times, points,
-               yaws, ref_mode, weights, faults, worlds, plant_p, plant_mix, plant_w2, x, xm, xs, wmot, k, wst, status,
-               cst, out, acc, steps, act_prev, obs, reward, terms, terminated, truncated):
+def fleet_step(resets_only, actions, pending, n_steps, period_us, n_sub, iface, mix, minv, w2_max, lim, crit, dt, times,
+               points, yaws, ref_mode, weights, faults, worlds, plant_p, plant_mix, plant_w2, x, xm, xs, wmot, k, wst,
+               status, cst, out, acc, steps, act_prev, obs, reward, terms, terminated, truncated):
     """:func:`fleet_range` for all the vehicles, CHUNK at a time spread over the cores."""
     n = actions.shape[0]
     for c in prange((n + CHUNK - 1) // CHUNK):
-        fleet_range(c * CHUNK, min(n, (c + 1) * CHUNK), actions, pending, n_steps, period_us, n_sub, iface, mix, minv,
-                    w2_max, lim, crit, dt, times, points, yaws, ref_mode, weights, faults, worlds, plant_p, plant_mix,
-                    plant_w2, x, xm, xs, wmot, k, wst, status, cst, out, acc, steps, act_prev, obs, reward, terms,
-                    terminated, truncated)
+        fleet_range(c * CHUNK, min(n, (c + 1) * CHUNK), resets_only, actions, pending, n_steps, period_us, n_sub,
+                    iface, mix, minv, w2_max, lim, crit, dt, times, points, yaws, ref_mode, weights, faults, worlds,
+                    plant_p, plant_mix, plant_w2, x, xm, xs, wmot, k, wst, status, cst, out, acc, steps, act_prev, obs,
+                    reward, terms, terminated, truncated)

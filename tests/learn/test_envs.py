@@ -78,6 +78,23 @@ def test_an_ended_episode_resets_on_the_next_step_ignoring_its_action():
     assert np.array_equal(obs[0], first[0]) and rew[0] == 0.0
 
 
+def test_same_step_autoreset_returns_the_next_episodes_first_observation_at_once():
+    venv = QuadVectorEnv(2, autoreset_mode="SameStep", scenario={"duration": 0.1})
+    assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    first, _ = venv.reset(seed=0)
+    for _ in range(24):
+        obs, rew, term, trunc, info = venv.step(np.zeros((2, 4)))
+        assert not (term | trunc).any() and "final_obs" not in info
+    last_state = venv.fleet.x.copy()
+    obs, rew, term, trunc, info = venv.step(np.zeros((2, 4)))  # the 25th period: the mission's end
+    assert trunc.all() and info["_final_obs"].all()
+    assert np.array_equal(obs, first) and venv.fleet.steps.tolist() == [0, 0]
+    assert not np.array_equal(info["final_obs"][0], first[0]) and rew[0] != 0.0
+    assert not np.array_equal(last_state, venv.fleet.x) or np.array_equal(last_state, 0 * last_state)
+    obs, rew, term, trunc, info = venv.step(np.zeros((2, 4)))  # the new episode's first period: flown, not reset
+    assert venv.fleet.steps.tolist() == [1, 1]
+
+
 def _episode(venv: QuadVectorEnv, seed: int, n: int) -> list[tuple]:
     rng = np.random.default_rng(99)
     out = [venv.reset(seed=seed)]
