@@ -101,3 +101,14 @@ def test_a_policy_sweeps_in_the_batch_with_simulates_verdicts(tmp_path):
     rows = run_batch(sc.with_gamma(0.0), gammas)
     for g, row in zip(gammas, rows, strict=True):
         assert np.array_equal(row, fly(sc.with_gamma(float(g)), record=False).acc)
+
+
+def test_a_campaign_spec_takes_a_policy_file_among_its_laws(tmp_path, monkeypatch):
+    from quadftc.lab.campaign.spec import SpecError, parse_spec
+
+    path = save_policy(tmp_path / "pd.npz", pd_policy(QuadEnv()))
+    monkeypatch.chdir(tmp_path)
+    spec = parse_spec({"laws": ["pd.npz", "cismc"], "axes": {"gamma": [0.0, 0.3]}})
+    assert spec.laws == (str(path.resolve()), "cismc")  # the absolute path, as it travels to the workers
+    with pytest.raises(SpecError, match=r"laws\[0\]: .*does not exist"):
+        parse_spec({"laws": ["absent.npz"]})
