@@ -15,7 +15,15 @@ vectorization_mode="vector_entry_point")`` the native vector one. Keyword argume
 
 from __future__ import annotations
 
+import os
 from typing import Any
+
+# The vector environment spreads its vehicles over the cores with numba's OpenMP layer, whose idle threads spin by
+# default between parallel calls: in a training loop, where the learner runs between two steps, they burn the CPU it
+# needs, and on a shared machine a spinning thread waits for one that is descheduled. Measured
+# (benchmarks/bench_gym.py, 1024 vehicles, load average 11-14 on 2 cores): 132 k env-steps per CPU-second spinning,
+# 569 k passive. Only the waiting changes, never a number; a value set by the user is kept.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import gymnasium
 
