@@ -91,12 +91,17 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--command-key", default=None, metavar="KEY",
                    help="MQTT commands must be signed with this key (HMAC-SHA256 with a timestamp, docs/companion.md "
                         "'Signed commands'): 64 hex digits, a passphrase or @FILE, as --signing-key; unsigned, badly "
-                        "signed and replayed commands are refused and counted [off]")
+                        "signed and replayed commands are refused and counted; without it every command is refused "
+                        "unless --mqtt-allow-unsigned-commands [off]")
     g.add_argument("--command-window", type=float, default=30.0, metavar="S",
                    help="a signed command's timestamp must be within this many seconds of this computer's clock [30]")
     g.add_argument("--mqtt-allow-anonymous-commands", action="store_true",
                    help="obey commands although the broker session is anonymous (no user name): a lab bench only; "
                         "by default an anonymous companion publishes telemetry and events and refuses every command")
+    g.add_argument("--mqtt-allow-unsigned-commands", action="store_true",
+                   help="without --command-key, obey unsigned commands (then whoever the broker lets publish on the "
+                        "command topic commands the vehicle): a lab bench only; by default a companion without "
+                        "--command-key refuses every command")
     g.add_argument("--mqtt-ca", default=None, metavar="PATH", help="CA certificate file (turns TLS on)")
     g.add_argument("--mqtt-cert", default=None, metavar="PATH", help="client certificate (with --mqtt-key)")
     g.add_argument("--mqtt-key", default=None, metavar="PATH", help="client private key")
@@ -150,7 +155,8 @@ def config_from_args(a: argparse.Namespace) -> CompanionConfig:
         except ValueError as e:
             raise ValueError(f"--command-key: {e}") from None
     return CompanionConfig(signing_key=key, command_key=command_key, command_window_s=a.command_window,
-                           allow_anonymous_commands=a.mqtt_allow_anonymous_commands, connect=a.connect,
+                           allow_anonymous_commands=a.mqtt_allow_anonymous_commands,
+                           allow_unsigned_commands=a.mqtt_allow_unsigned_commands, connect=a.connect,
                            controller=ctl, airframe=a.airframe,
                            state_source=a.state_source,
                            target_system=a.target_system, target_component=a.target_component, home=home,

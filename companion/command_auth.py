@@ -5,7 +5,9 @@ Two checks, in this order, on a command that has already parsed (``companion.com
 1. *The session.* A companion connected to its broker anonymously (no user name, no client certificate) cannot know
    that anyone publishing on its command topic was authenticated: it refuses every command, unless started with
    ``--mqtt-allow-anonymous-commands`` (a lab bench).
-2. *The signature* (with ``--command-key``): the payload must be in the signed form of
+2. *The signature.* Without ``--command-key`` every command is refused as unsigned, whoever the session is, unless
+   started with ``--mqtt-allow-unsigned-commands`` (a lab bench: then the broker's ACL alone decides who commands).
+   With ``--command-key`` (the two flags contradict each other) the payload must be in the signed form of
    :mod:`mavframe.command_signature`, its HMAC right for the key and the topic, its ``ts`` within +-``window_s`` of
    this computer's clock, not before this process started (so nothing captured before a restart replays), and
    later than the last command accepted from the same ``sender``. The sender table is bounded: when full, senders
@@ -26,6 +28,10 @@ from mavframe.command_signature import MAX_SENDER_LEN, SENDER_FIELD, SIG_FIELD, 
 
 DEFAULT_WINDOW_S = 30.0
 MAX_SENDERS = 256
+UNSIGNED_WITHOUT_KEY = ("refused: this companion has no --command-key, so it cannot tell its operator's commands from "
+                        "anyone's the broker lets through; start it with --command-key and sign (quadftc command "
+                        "--command-key, docs/companion.md 'Signed commands') or, on a lab bench, "
+                        "--mqtt-allow-unsigned-commands")
 
 
 @dataclass(frozen=True)
@@ -41,21 +47,33 @@ class CommandAuth:
     anonymous: bool = False
     allow_anonymous: bool = False
     key: bytes | None = None
+    allow_unsigned: bool = False  # without a key: obey unsigned commands (a lab bench), else refuse them all
     window_s: float = DEFAULT_WINDOW_S
     max_senders: int = MAX_SENDERS
     last_ts: dict[str, int] = field(default_factory=dict)  # sender -> ts of its last command accepted
 
+    def __post_init__(self) -> None:
+        if self.key is not None and self.allow_unsigned:
+            raise ValueError("--command-key and --mqtt-allow-unsigned-commands contradict each other: with a key "
+                             "every command must be signed")
+
     @property
-    def commands_enabled(self) -> bool:
+    def session_trusted(self) -> bool:
         return self.allow_anonymous or not self.anonymous
 
+    @property
+    def commands_enabled(self) -> bool:
+        return self.session_trusted and (self.key is not None or self.allow_unsigned)
+
     def check(self, payload: bytes, fields: dict[str, Any], now_us: int) -> Refusal | None:
-        if not self.commands_enabled:
+        if not self.session_trusted:
             return Refusal("anonymous", "refused: this companion's MQTT session is anonymous, so anyone on the broker "
                                         "could command the vehicle; connect with a user name (mqtt://USER@host, "
                                         "--mqtt-password-file) or, on a lab bench, --mqtt-allow-anonymous-commands")
         if self.key is None:
-            return None
+            if self.allow_unsigned:
+                return None
+            return Refusal("unsigned", UNSIGNED_WITHOUT_KEY)
         parts = split_signature(payload)
         if parts is None:
             if SIG_FIELD in fields:

@@ -6,6 +6,7 @@ The daemon is reached through :class:`Host`, the few members a command needs.
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Coroutine
 from dataclasses import replace
@@ -31,6 +32,8 @@ from quadlaws.controller import Controller, ControllerConfig
 from quadrotor.fault import FAULT_CODE_BY_KIND
 from quadrotor.mission import Schedule
 from quadrotor.protocol import FORCE_DISARM_MAGIC
+
+log = logging.getLogger("companion")
 
 
 class Host(Protocol):
@@ -63,16 +66,32 @@ class CommandDispatch:
         self.auth = CommandAuth(f"{prefix}/{cfg.target_system}/cmd", start_us=time.time_ns() // 1000,
                                 anonymous=cfg.mqtt is None or cfg.mqtt.anonymous,
                                 allow_anonymous=cfg.allow_anonymous_commands, key=cfg.command_key,
-                                window_s=cfg.command_window_s)
+                                allow_unsigned=cfg.allow_unsigned_commands, window_s=cfg.command_window_s)
 
     def announce_policy(self) -> None:
-        """At start, once: an anonymous session's commands are all refused; say so, and how to enable them."""
-        if not self.auth.commands_enabled:
+        """At start, once: say who may command. Every command refused (an anonymous session, or no key and no
+        opt-out): an error event that says how to enable them. A lab-bench switch in effect: a warning that says
+        what it gives away."""
+        a, topic = self.auth, self.auth.topic
+        if not a.session_trusted:
             self.host.event("error", source="mqtt", reason="anonymous",
                             message="MQTT commands disabled: this companion's broker session is anonymous, so every "
-                                    f"command on {self.auth.topic} will be refused; connect with a user name "
+                                    f"command on {topic} will be refused; connect with a user name "
                                     "(mqtt://USER@host with --mqtt-password-file) or, on a lab bench, pass "
                                     "--mqtt-allow-anonymous-commands")
+        elif not a.commands_enabled:
+            self.host.event("error", source="mqtt", reason="unsigned",
+                            message="MQTT commands disabled: this companion has no --command-key, so every command "
+                                    f"on {topic} will be refused as unsigned; start it with --command-key and sign "
+                                    "(quadftc command --command-key) or, on a lab bench, pass "
+                                    "--mqtt-allow-unsigned-commands")
+        if a.anonymous and a.allow_anonymous:
+            log.warning("--mqtt-allow-anonymous-commands: the broker session is anonymous; commands are obeyed "
+                        "from a broker that cannot say who sent them (a lab bench only)")
+        if a.allow_unsigned:
+            log.warning("--mqtt-allow-unsigned-commands: commands on %s are obeyed unsigned, so anyone the broker "
+                        "lets publish there (or a broker that was misconfigured or taken) commands the vehicle: arm, "
+                        "disarm, faults, the control law; a lab bench only, give --command-key anywhere else", topic)
 
     def _intent(self, cmd: Command) -> Refusal | None:
         """Dangerous commands need the operator's explicit ``"force": true`` (a forced disarm has carried it

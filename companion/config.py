@@ -39,6 +39,7 @@ class CompanionConfig:
     command_key: bytes | None = None  # MQTT commands must be signed with it (mavframe.command_signature)
     command_window_s: float = DEFAULT_WINDOW_S  # a signed command's ts within +-this of our clock
     allow_anonymous_commands: bool = False  # an anonymous broker session's commands are refused unless this is set
+    allow_unsigned_commands: bool = False  # without command_key every command is refused unless this is set
     # Lockstep: after an answer, read the socket without sleeping for this long (see MavLink.poll_until); 0 = never.
     # Only while states follow answers that fast, so a real-time flight (a state every period) never polls.
     poll_s: float = 0.002
@@ -70,6 +71,9 @@ class CompanionConfig:
                                        "[0.1, 3600]")
         if self.command_key is not None and len(self.command_key) != 32:
             raise CompanionConfigError("command key must be 32 bytes (companion --command-key parses its forms)")
+        if self.command_key is not None and self.allow_unsigned_commands:
+            raise CompanionConfigError("--command-key and --mqtt-allow-unsigned-commands contradict each other: with "
+                                       "a command key every command must be signed")
         if not (math.isfinite(self.poll_s) and 0.0 <= self.poll_s <= 0.1):
             raise CompanionConfigError(f"poll time {self.poll_s * 1e3!r} ms is out of range; allowed [0, 100]")
 

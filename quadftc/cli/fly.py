@@ -46,6 +46,9 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--mqtt-allow-anonymous-commands", action="store_true",
                    help="the companion fly starts obeys MQTT commands although its broker session is anonymous (a "
                         "lab bench; by default it refuses them)")
+    g.add_argument("--mqtt-allow-unsigned-commands", action="store_true",
+                   help="the companion fly starts obeys unsigned MQTT commands (a lab bench; by default, without "
+                        "--command-key, it refuses every command)")
     g.add_argument("--signing-key", default=None, metavar="KEY",
                    help="MAVLink 2 signing on the link between the plant and the companion fly starts (64 hex "
                         "digits, a passphrase or @FILE): the plant's --companion-signing-key, the companion's "
@@ -134,10 +137,13 @@ def fly_options(args: argparse.Namespace, out: Path, label: str = "fly"):  # -> 
         except ValueError as e:
             raise ScenarioError(f"--signing-key: {e}") from None
     mqtt_flags: list[str] = []
-    if args.command_key is not None or args.mqtt_allow_anonymous_commands:
+    if args.command_key is not None or args.mqtt_allow_anonymous_commands or args.mqtt_allow_unsigned_commands:
         if args.connect or not args.mqtt:
-            raise ScenarioError("--command-key and --mqtt-allow-anonymous-commands go to the companion fly starts "
-                                "with --mqtt (with --connect, give them to that companion)")
+            raise ScenarioError("--command-key, --mqtt-allow-anonymous-commands and --mqtt-allow-unsigned-commands go "
+                                "to the companion fly starts with --mqtt (with --connect, give them to that companion)")
+        if args.command_key is not None and args.mqtt_allow_unsigned_commands:
+            raise ScenarioError("--command-key and --mqtt-allow-unsigned-commands contradict each other: with a "
+                                "command key every command must be signed")
         if args.command_key is not None:
             from mavframe import signing_key
 
@@ -150,6 +156,8 @@ def fly_options(args: argparse.Namespace, out: Path, label: str = "fly"):  # -> 
             mqtt_flags.append(f"--command-key={key}")
         if args.mqtt_allow_anonymous_commands:
             mqtt_flags.append("--mqtt-allow-anonymous-commands")
+        if args.mqtt_allow_unsigned_commands:
+            mqtt_flags.append("--mqtt-allow-unsigned-commands")
     return FlyOptions(out=out, realtime=args.realtime, connect=args.connect, plant_record=args.plant_record,
                       companion_record=args.companion_record, heartbeat_timeout_s=args.heartbeat_timeout,
                       wall_timeout_s=args.wall_timeout, end_action=args.end_action, plots=not args.no_plots,

@@ -91,9 +91,33 @@ def test_an_anonymous_session_refuses_every_command_unless_allowed():
     payload = signed_command(KEY, TOPIC, {"cmd": "clear_fault"}, T0)
     assert _check(_auth(anonymous=True), payload) == "anonymous"  # signed or not
     assert _check(CommandAuth(TOPIC, T0, anonymous=True), b'{"cmd":"clear_fault"}') == "anonymous"
-    assert _check(CommandAuth(TOPIC, T0, anonymous=True, allow_anonymous=True), b'{"cmd":"clear_fault"}') is None
-    # without a key, an authenticated session's unsigned commands pass this check (the broker's ACL decides)
-    assert _check(CommandAuth(TOPIC, T0), b'{"cmd":"clear_fault"}') is None
+    assert _check(CommandAuth(TOPIC, T0, anonymous=True, allow_anonymous=True, allow_unsigned=True),
+                  b'{"cmd":"clear_fault"}') is None
+    # allowed anonymous, but no key and no opt-out: unsigned
+    assert _check(CommandAuth(TOPIC, T0, anonymous=True, allow_anonymous=True), b'{"cmd":"clear_fault"}') == "unsigned"
+
+
+def test_without_a_key_every_command_is_refused_unless_unsigned_ones_are_allowed():
+    # an authenticated session is not enough: the broker may be misconfigured or taken
+    plain, signed = b'{"cmd":"clear_fault"}', signed_command(KEY, TOPIC, {"cmd": "clear_fault"}, T0)
+    auth = CommandAuth(TOPIC, T0)
+    assert not auth.commands_enabled
+    assert _check(auth, plain) == _check(auth, signed) == "unsigned"  # no key to check a signature with
+    assert "--mqtt-allow-unsigned-commands" in auth.check(plain, {}, T0).message
+    # the lab bench's opt-out: the broker's ACL alone decides
+    bench = CommandAuth(TOPIC, T0, allow_unsigned=True)
+    assert bench.commands_enabled and _check(bench, plain) is None
+    # a key and the opt-out together contradict each other
+    with pytest.raises(ValueError, match="contradict"):
+        CommandAuth(TOPIC, T0, key=KEY, allow_unsigned=True)
+
+
+def test_the_companion_refuses_a_key_with_the_unsigned_opt_out(capsys):
+    from companion.cli import main
+
+    assert main(["--mqtt", "mqtt://localhost", "--command-key", "k", "--mqtt-allow-unsigned-commands"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "contradict" in err[0], err
 
 
 def test_force_is_parsed_for_the_dangerous_commands():
@@ -154,6 +178,14 @@ def test_quadftc_fly_hands_its_companion_the_command_flags(tmp_path, monkeypatch
     assert fly_options(p.parse_args(["--mqtt", "mqtt://h"]), tmp_path / "out").companion_mqtt_flags == ()
     with pytest.raises(ScenarioError, match="go to the companion fly starts"):
         fly_options(p.parse_args(["--command-key", "k"]), tmp_path / "out")  # no --mqtt
+    unsigned = p.parse_args(["--mqtt", "mqtt://h", "--mqtt-allow-anonymous-commands", "--mqtt-allow-unsigned-commands"])
+    assert fly_options(unsigned, tmp_path / "out").companion_mqtt_flags == ("--mqtt-allow-anonymous-commands",
+                                                                           "--mqtt-allow-unsigned-commands")
+    with pytest.raises(ScenarioError, match="go to the companion fly starts"):
+        fly_options(p.parse_args(["--mqtt-allow-unsigned-commands"]), tmp_path / "out")  # no --mqtt
+    with pytest.raises(ScenarioError, match="contradict"):
+        fly_options(p.parse_args(["--mqtt", "mqtt://h", "--command-key", "k", "--mqtt-allow-unsigned-commands"]),
+                    tmp_path / "out")
     with pytest.raises(ScenarioError, match="--command-key: signing key file"):
         fly_options(p.parse_args(["--mqtt", "mqtt://h", "--command-key", "@missing"]), tmp_path / "out")
 

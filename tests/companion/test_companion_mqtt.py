@@ -25,15 +25,17 @@ TELEMETRY_KEYS = {"t", "t_us", "wall_time", "position", "velocity", "attitude", 
 
 
 ONSET_S = 30.0  # the injected fault's onset, mission seconds
-# these flights' broker is anonymous: a lab bench, where the companion obeys commands only when told to
+# these flights' broker is anonymous and their commands unsigned: a lab bench, where the companion obeys commands
+# only when told to, both times
 ANON = "--mqtt-allow-anonymous-commands"
+UNSIGNED = "--mqtt-allow-unsigned-commands"
 
 
 def test_telemetry_commands_fault_and_a_broker_restart_leave_the_flight_bit_identical(procs):
     port = free_tcp_port()
     broker = procs.mosquitto(port)  # raises (the test fails) if Mosquitto cannot start
     sub = Subscriber(port)
-    f = start_flight(procs, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}", ANON))
+    f = start_flight(procs, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}", ANON, UNSIGNED))
     try:
         sub.wait(lambda: sub.of("/telemetry"), 15.0, "telemetry before the flight")
         # the companion read the vehicle's fault parameters at connection: no fault yet
@@ -106,7 +108,7 @@ def test_controller_switch_in_flight_is_bumpless_and_disarm_commands_reach_the_p
     port = free_tcp_port()
     procs.mosquitto(port)
     sub = Subscriber(port)
-    f = start_flight(procs, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}", ANON))
+    f = start_flight(procs, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}", ANON, UNSIGNED))
     try:
         sub.wait(lambda: sub.of("/telemetry"), 15.0, "telemetry")
         f.start_mission()
@@ -153,7 +155,7 @@ def test_fault_onset_and_crash_reach_mqtt_as_events(procs):
     procs.mosquitto(port)
     sub = Subscriber(port)
     items = items_from_points([(0, 0, 0, 0), (5, 0, 0, 1.5), (10, 0, 0, 1.5)], Home())
-    f = start_flight(procs, items, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}", ANON))
+    f = start_flight(procs, items, companion_args=("--mqtt", f"mqtt://127.0.0.1:{port}", ANON, UNSIGNED))
     try:
         sub.wait(lambda: sub.of("/telemetry"), 15.0, "telemetry")
         f.start_mission()
@@ -187,7 +189,8 @@ def test_tls_and_a_password_protected_broker(procs):
     port = free_tcp_port()
     start_tls_broker(procs, port, ca, crt, key, passwd)
     sub = Subscriber(port, ca=ca, username="pilot", password="s3cret")
-    f = start_flight(procs, companion_args=("--mqtt", f"mqtts://pilot:s3cret@127.0.0.1:{port}", "--mqtt-ca", str(ca)))
+    f = start_flight(procs, companion_args=("--mqtt", f"mqtts://pilot:s3cret@127.0.0.1:{port}", "--mqtt-ca", str(ca),
+                                            UNSIGNED))
     try:
         tel = sub.wait(lambda: sub.of("/telemetry"), 20.0, "telemetry over TLS")
         assert set(tel[0][1]) >= TELEMETRY_KEYS

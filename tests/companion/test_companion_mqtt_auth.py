@@ -55,7 +55,8 @@ def test_anonymous_and_viewer_cannot_command_the_vehicle_an_operator_can(procs):
     viewer = Subscriber(port, username="viewer", password=pw["viewer"])
     operator = Subscriber(port, username="operator", password=pw["operator"])
     f = start_flight(procs, companion_args=("--mqtt", f"mqtt://companion@127.0.0.1:{port}",
-                                            "--mqtt-password-file", str(pw_file)))
+                                            "--mqtt-password-file", str(pw_file),
+                                            "--mqtt-allow-unsigned-commands"))  # the broker's ACL alone decides
     try:
         viewer.wait(lambda: viewer.of("/telemetry"), 15.0, "telemetry for the viewer")
         f.start_mission()
@@ -87,6 +88,8 @@ def test_anonymous_and_viewer_cannot_command_the_vehicle_an_operator_can(procs):
         viewer.close()
         operator.close()
     assert not f.gcs.saw(VehicleEvent.CRASH)
+    # the lab-bench switch is announced at start, with what it gives away
+    assert "--mqtt-allow-unsigned-commands: commands on quadftc/1/cmd are obeyed unsigned" in f.companion.log()
 
 
 N_ROUNDS = 10  # rounds of: BIG_PER_ROUND 1 MB payloads, NESTED_PER_ROUND deeply nested ones, one valid command
@@ -102,7 +105,8 @@ def test_a_command_flood_keeps_telemetry_flowing_and_valid_commands_confirmed(pr
     pw = procs.mosquitto_auth(port)  # no max_packet_size in the broker: the companion's own limits must hold
     sub = Subscriber(port, username="viewer", password=pw["viewer"])
     flooder = Subscriber(port, username="operator", password=pw["operator"])
-    f = start_flight(procs, companion_args=("--mqtt", f"mqtt://companion:{pw['companion']}@127.0.0.1:{port}"))
+    f = start_flight(procs, companion_args=("--mqtt", f"mqtt://companion:{pw['companion']}@127.0.0.1:{port}",
+                                            "--mqtt-allow-unsigned-commands"))
     big = b'{"cmd":"clear_fault","pad":"' + b"x" * (1 << 20) + b'"}'
     nested = b"[" * (MAX_PAYLOAD - 100)
     try:

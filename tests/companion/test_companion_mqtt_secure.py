@@ -4,6 +4,7 @@ processes and a real Mosquitto:
 - the issue's repro: a companion started with ``--mqtt mqtt://127.0.0.1:PORT`` against a broker that lets anyone
   in. An anonymous forced disarm at mission time 20 s, a gamma 1 fault and a law switch are all refused (one
   error event each, with the reason), and the flight is the in-process flight bit for bit;
+- the standalone gap: the same with a broker that authenticates, but no ``--command-key``: refused as unsigned;
 - the compose deployment's companion, run with the compose file's own flags, credentials made by
   docker/auth-init.sh and the compose broker's configuration: unsigned, tampered, replayed, stale and unforced
   commands refused and counted; the ground's signed commands (``quadftc command``) obeyed, a forced disarm last.
@@ -85,6 +86,49 @@ def test_an_anonymous_session_obeys_no_command_and_the_flight_is_unchanged(procs
     np.testing.assert_array_equal(rec[:, 13:17], w2s)
 
 
+def test_an_authenticated_session_without_a_key_obeys_no_command_and_the_flight_is_unchanged(procs):
+    """The standalone gap: a broker that authenticates (the companion's own user, the ACL) but a companion started
+    without --command-key. The operator's commands are unsigned, and a taken or misconfigured broker could forward
+    anyone's: all refused as unsigned, the flight the in-process one bit for bit."""
+    port = free_tcp_port()
+    pw = procs.mosquitto_auth(port)
+    pw_file = procs.tmp / "companion.pass"
+    pw_file.write_text(pw["companion"] + "\n")
+    operator = Subscriber(port, username="operator", password=pw["operator"])
+    f = start_flight(procs, companion_args=("--mqtt", f"mqtt://companion@127.0.0.1:{port}",
+                                            "--mqtt-password-file", str(pw_file)))
+    try:
+        start = operator.wait(lambda: [e for e in operator.events("error") if e.get("source") == "mqtt"], 15.0,
+                              "the start's error event")[0]
+        assert start["reason"] == "unsigned" and "--command-key" in start["message"]
+        assert "--mqtt-allow-unsigned-commands" in start["message"]
+        assert "MQTT commands disabled" in f.companion.log()
+        f.start_mission()
+        f.fly_until(20.0)
+        for cmd in DANGEROUS:
+            operator.publish("quadftc/1/cmd", json.dumps(cmd), wait_s=5.0)
+        refused = operator.wait(lambda: len(_refusals(operator, "unsigned")) >= 3 and _refusals(operator, "unsigned"),
+                                10.0, "three refusals")
+        assert sorted(e["id"] for e in refused) == ["a1", "a2", "a3"]
+        assert all("--mqtt-allow-unsigned-commands" in e["message"] for e in refused)
+        f.fly_until(f.gcs.last_time_ms / 1000 + 5.0)
+        assert f.gcs.heartbeat.base_mode & ARMED
+        f.finish()
+    finally:
+        f.gcs.close()
+        operator.close()
+    assert not {e["event"] for _, e in operator.of("/events")} & OBEYED
+    assert not f.gcs.saw(VehicleEvent.CRASH, VehicleEvent.FAULT_ONSET)
+    assert "--mqtt-allow-unsigned-commands:" not in f.companion.log()  # no lab-bench warning: none was given
+    cmds = json.loads(f.stats_path.read_text())["commands"]
+    assert cmds["received"] == cmds["unsigned"] == 3 and cmds["accepted"] == 0, cmds
+    _header, rec, _ = read_plant_record(f.plant_record)
+    assert rec[-1, 0] * 1e-6 > 25.0
+    xs, w2s, _, _ = in_process_flight(len(rec))
+    np.testing.assert_array_equal(rec[:, 1:13], xs)
+    np.testing.assert_array_equal(rec[:, 13:17], w2s)
+
+
 def _compose_companion_flags(port: int, secrets: Path) -> list[str]:
     """The compose companion's flags as the compose file has them (defaults of its ${VAR:-default}), pointed at
     this test's broker and secrets; the link, record and stats are the test harness's."""
@@ -92,7 +136,7 @@ def _compose_companion_flags(port: int, secrets: Path) -> list[str]:
     script = compose["services"]["companion"]["command"][-1]
     script = re.sub(r"\$\{[A-Z_]+:-([^}]*)\}", r"\1", script)
     argv = shlex.split(script.split("exec companion", 1)[1])
-    assert "--mqtt-allow-anonymous-commands" not in argv
+    assert "--mqtt-allow-anonymous-commands" not in argv and "--mqtt-allow-unsigned-commands" not in argv
     out: list[str] = []
     for flag, value in zip(argv[::2], argv[1::2], strict=True):
         if flag in ("--connect", "--record"):
