@@ -17,8 +17,9 @@ SCRIPT = REPO / "benchmarks" / "bench_soak_realtime.py"
 def _bench():
     spec = importlib.util.spec_from_file_location("bench_soak_realtime", SCRIPT)
     mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    sys.modules.setdefault(spec.name, mod)  # dataclasses look their module up there
+    spec.loader.exec_module(sys.modules[spec.name])
+    return sys.modules[spec.name]
 
 
 def test_the_looped_square_repeats_the_square_every_40_s():
