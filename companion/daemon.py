@@ -31,6 +31,7 @@ import gc
 import json
 import logging
 import math
+import os
 import signal
 import time
 from dataclasses import asdict
@@ -158,7 +159,13 @@ class Companion:
                         workers.append(tg.create_task(self._telemetry_loop()))
                     await self.stop_event.wait()
                     await self._shutdown()
-                    await cancel_until_done([*workers, *self._tasks])
+                    if await cancel_until_done([*workers, *self._tasks]):
+                        # a task that outlived every cancellation (logged with its stack) would keep the TaskGroup
+                        # and so the process alive past SIGTERM; the motors are at zero and the record flushed, so
+                        # end here rather than be killed
+                        self._write_stats()
+                        logging.shutdown()
+                        os._exit(0)
         finally:
             for sig in (signal.SIGTERM, signal.SIGINT):
                 with contextlib.suppress(NotImplementedError, RuntimeError):
