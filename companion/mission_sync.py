@@ -16,6 +16,7 @@ import numpy as np
 from companion.mission_download import MissionDownloader, MissionDownloadError
 from quadrotor.geodetic import Home
 from quadrotor.mission import MissionError, MissionItem, Schedule, same_mission, schedule_from_items
+from quadrotor.mission_items import is_timed
 
 log = logging.getLogger("companion")
 
@@ -64,7 +65,9 @@ class MissionSync:
                 continue
             try:
                 items = await self.downloader.download()
-                schedule = schedule_from_items(items, self.home) if items else placeholder_schedule()
+                # a PX4 mission (not the paper's timed kind) is flown on the vehicle's set-points: no schedule
+                schedule = schedule_from_items(items, self.home) if items and is_timed(items) else \
+                    placeholder_schedule()
             except Exception as exc:  # whatever went wrong, the loop lives: a download is retried, never fatal
                 if not isinstance(exc, MissionDownloadError | MissionError):
                     log.exception("mission download")

@@ -17,13 +17,23 @@ from typing import Any
 _FINITE: dict[str, tuple[tuple[str, float, float], ...]] = {
     # the deprecated float item carries degrees; they become 1e-7 degree integers
     "MISSION_ITEM": (("x", -90.0, 90.0), ("y", -180.0, 180.0), ("z", -math.inf, math.inf)),
-    "MISSION_ITEM_INT": (("z", -math.inf, math.inf),),
     "PARAM_VALUE": (("param_value", -math.inf, math.inf),),
+}
+
+
+# (field, lowest, highest): NaN allowed (an item without a position, DO_CHANGE_SPEED as MAVSDK writes it, has NaN
+# altitude; a timed mission's items are checked finite by quadrotor.mission.validate_item, which says which one)
+_FINITE_OR_NAN: dict[str, tuple[tuple[str, float, float], ...]] = {
+    "MISSION_ITEM_INT": (("z", -math.inf, math.inf),),
 }
 
 
 def invalid_reason(msg: Any) -> str | None:
     """Why ``msg`` (a decoded pymavlink message) cannot be used, or None if it can."""
+    for name, lo, hi in _FINITE_OR_NAN.get(msg.get_type(), ()):
+        v = getattr(msg, name)
+        if not (math.isnan(v) or (math.isfinite(v) and lo <= v <= hi)):
+            return f"{msg.get_type()}.{name} = {v!r} is not NaN or a finite number in [{lo:g}, {hi:g}]"
     for name, lo, hi in _FINITE.get(msg.get_type(), ()):
         v = getattr(msg, name)
         if not (math.isfinite(v) and lo <= v <= hi):

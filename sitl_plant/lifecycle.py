@@ -13,6 +13,7 @@ import time
 from enum import Enum
 from typing import Any, Protocol
 
+from quadrotor.geodetic import Home
 from quadrotor.physics import Vehicle
 from quadrotor.protocol import MODE_NAMES, VehicleEvent
 from sitl_plant import navigator as nav
@@ -21,6 +22,7 @@ from sitl_plant.failsafe import ACTION_NAMES, Failsafe
 from sitl_plant.flight_log import FlightLog
 from sitl_plant.flight_modes import FlightModes, NavState
 from sitl_plant.mav import mavlink as mav
+from sitl_plant.mission_runner import distance_error
 from sitl_plant.mission_server import MissionServer
 from sitl_plant.pacing import Lockstep, RealTime, WallSlots
 from sitl_plant.param_service import FaultMonitor
@@ -57,6 +59,7 @@ class ArmingState(Enum):
 
 class LifecycleHost(Protocol):
     vehicle: Vehicle
+    home: Home
     params: Params
     missions: MissionServer
     modes: FlightModes
@@ -176,8 +179,8 @@ class Lifecycle:
                 return mav.MAV_RESULT_DENIED
             if first_item == -1 and h.modes.mode == NavState.MISSION:
                 return mav.MAV_RESULT_ACCEPTED  # already flying it
-            if first_item == 0 and h.modes.mode == NavState.MISSION and h.modes.phase is None \
-                    and h.missions.current == 0:
+            if first_item == 0 and h.modes.mode == NavState.MISSION and h.missions.current == 0 \
+                    and (h.modes.phase is None or h.modes.runner is not None):
                 return mav.MAV_RESULT_ACCEPTED  # already flying it from item 0 (started by arming in Mission mode)
             return h.modes.set_mode(NavState.MISSION, item=first_item)
         if not self.armed:
@@ -191,6 +194,11 @@ class Lifecycle:
         if first_item not in (0, -1):
             h.refuse("mission start: the timed mission always starts at item 0")
             return mav.MAV_RESULT_DENIED
+        if not h.missions.timed:
+            why = distance_error(h.missions.items, h.home, h.modes.position(), h.params)
+            if why is not None:
+                h.refuse(f"mission start: refused, {why}")
+                return mav.MAV_RESULT_DENIED
         return self.start_flight(NavState.MISSION)
 
     def start_flight(self, mode: int) -> int:
@@ -214,15 +222,19 @@ class Lifecycle:
             h.record.start()
         if h.flight_log is not None:
             h.flight_log.flight_started()
-        if mode == NavState.MISSION:
+        if mode == NavState.MISSION and not h.missions.timed:
+            h.missions.start()
+            h.missions.pause()  # not the timed schedule: the plant flies it item by item
+            modes.start_px4_mission(0, on_ground=True)
+        elif mode == NavState.MISSION:
             modes.phase = None
+            modes.runner = None
             h.missions.start()
             for msg in h.missions.progress(0):
                 h.broadcast(msg)
         else:
             h.missions.stop()
-            modes.phase = nav.takeoff(0, modes.position(), modes.yaw(), h.params["MIS_TAKEOFF_ALT"],
-                                      h.params["MPC_TKO_SPEED"])
+            modes.begin(nav.takeoff(modes.position(), modes.yaw(), h.params["MIS_TAKEOFF_ALT"], h.params))
         modes.update_target()
         # before any stamp of the flight and before the start's ACK
         h.to_ground(h.builders.flight_t0(t0), mav.MAVLINK_MSG_ID_NAMED_VALUE_INT)
@@ -261,6 +273,11 @@ class Lifecycle:
                          event=VehicleEvent.FAILSAFE)
         else:
             h.statustext(mav.MAV_SEVERITY_EMERGENCY, f"crash: {reason} at t={t:.3f}", event=VehicleEvent.CRASH)
+            if self.armed:
+                # PX4 disarms at once on a crash (its land detector sees the vehicle down); the text says why, not
+                # the preflight timeout that would otherwise disarm the wreck later
+                self._set(armed=False)
+                h.statustext(mav.MAV_SEVERITY_CRITICAL, f"disarmed: crashed ({reason}) at t={t:.3f}")
         h.broadcast(h.builders.heartbeat())
 
     def terminate(self, reason: str) -> None:

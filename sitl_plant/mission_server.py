@@ -35,8 +35,8 @@ from quadrotor.mission import (
     MissionItem,
     Schedule,
     schedule_from_items,
-    validate_item,
 )
+from quadrotor.mission_items import DO_JUMP, FLOWN, POSITIONAL, SKIPPED, is_timed, validate_vehicle_item
 from quadrotor.protocol import VehicleEvent
 from sitl_plant.mav import mavlink as mav
 
@@ -52,24 +52,44 @@ Reply = Callable[[Any], None]
 
 
 def item_result(item: MissionItem) -> int:
-    """The MAV_MISSION_RESULT for an item that :func:`validate_item` refuses (same checks, same order)."""
-    if item.command not in POSITION_COMMANDS:
+    """The MAV_MISSION_RESULT for an item that :func:`validate_vehicle_item` refuses (same checks, same order)."""
+    c = item.command
+    if c in POSITION_COMMANDS:
+        if item.frame not in SUPPORTED_FRAMES:
+            return mav.MAV_MISSION_UNSUPPORTED_FRAME
+        if not math.isfinite(item.param1) or item.param1 < 0.0:
+            return mav.MAV_MISSION_INVALID_PARAM1
+        if not math.isfinite(item.param2):
+            return mav.MAV_MISSION_INVALID_PARAM2
+        if not math.isfinite(item.z):
+            return mav.MAV_MISSION_INVALID_PARAM7
+        if not -900_000_000 <= item.x <= 900_000_000:
+            return mav.MAV_MISSION_INVALID_PARAM5_X
+        if not -1_800_000_000 <= item.y <= 1_800_000_000:
+            return mav.MAV_MISSION_INVALID_PARAM6_Y
+        if math.isinf(item.param4):
+            return mav.MAV_MISSION_INVALID_PARAM4
+        return mav.MAV_MISSION_ERROR
+    if c not in FLOWN and c not in SKIPPED:
         return mav.MAV_MISSION_UNSUPPORTED
-    if item.frame not in SUPPORTED_FRAMES:
-        return mav.MAV_MISSION_UNSUPPORTED_FRAME
-    if not math.isfinite(item.param1) or item.param1 < 0.0:
-        return mav.MAV_MISSION_INVALID_PARAM1
-    if not math.isfinite(item.param2):
-        return mav.MAV_MISSION_INVALID_PARAM2
-    if not math.isfinite(item.z):
-        return mav.MAV_MISSION_INVALID_PARAM7
-    if not -900_000_000 <= item.x <= 900_000_000:
-        return mav.MAV_MISSION_INVALID_PARAM5_X
-    if not -1_800_000_000 <= item.y <= 1_800_000_000:
-        return mav.MAV_MISSION_INVALID_PARAM6_Y
-    if math.isinf(item.param4):
-        return mav.MAV_MISSION_INVALID_PARAM4
-    return mav.MAV_MISSION_ERROR
+    if c in POSITIONAL:
+        if item.frame not in SUPPORTED_FRAMES:
+            return mav.MAV_MISSION_UNSUPPORTED_FRAME
+        if not math.isfinite(item.z):
+            return mav.MAV_MISSION_INVALID_PARAM7
+        if not -900_000_000 <= item.x <= 900_000_000:
+            return mav.MAV_MISSION_INVALID_PARAM5_X
+        if not -1_800_000_000 <= item.y <= 1_800_000_000:
+            return mav.MAV_MISSION_INVALID_PARAM6_Y
+    return mav.MAV_MISSION_INVALID_PARAM1  # the time of a loiter or delay, the target of a jump
+
+
+def mission_error(items: list[MissionItem]) -> str | None:
+    """What makes the whole mission unflyable (a DO_JUMP to an item it does not have), or None."""
+    for it in items:
+        if it.command == DO_JUMP and not 0 <= int(it.param1) < len(items):
+            return f"mission item {it.seq}: DO_JUMP to item {int(it.param1)}, which the mission does not have"
+    return None
 
 
 @dataclass
@@ -107,6 +127,11 @@ class MissionServer:
         self.plans: Any = None  # the fence and rally plans' server (sitl_plant/plan_server.py), set by the autopilot
 
     # -- state -------------------------------------------------------------------------------------------------
+    @property
+    def timed(self) -> bool:
+        """The mission held is the paper's timed kind (quadrotor.mission_items.is_timed), flown by the companion."""
+        return self.schedule is not None
+
     @property
     def complete(self) -> bool:
         return self.started and bool(self.items) and self.reached >= len(self.items) - 1
@@ -278,7 +303,7 @@ class MissionServer:
             return
         item = item_from_message(m)
         try:
-            validate_item(item)
+            validate_vehicle_item(item)
         except MissionError as e:
             self._fail(up, item_result(item), str(e))
             return
@@ -288,7 +313,11 @@ class MissionServer:
             self._request_next(time.monotonic())
             return
         try:
-            schedule = schedule_from_items(up.items, self.home)
+            # a PX4 mission (not the timed kind) has no schedule: the plant flies it item by item
+            schedule = schedule_from_items(up.items, self.home) if is_timed(up.items) else None
+            why = mission_error(up.items)
+            if why is not None:
+                raise MissionError(why)
         except MissionError as e:
             self._fail(up, mav.MAV_MISSION_INVALID, str(e))
             return

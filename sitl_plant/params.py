@@ -77,14 +77,29 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     ParamDef("COM_DISARM_LAND", 2.0, -1.0, 20.0, False, "auto-disarm this long after landing, s; <= 0 never (PX4)"),
     ParamDef("COM_DISARM_PRFLT", 10.0, -1.0, 60.0, False,
              "auto-disarm this long after arming without taking off, s; <= 0 never (PX4)"),
-    ParamDef("MIS_TAKEOFF_ALT", 2.5, 0.0, 80.0, False, "takeoff altitude above home, m (PX4)"),
+    ParamDef("MIS_TAKEOFF_ALT", 2.5, 0.0, 80.0, False, "takeoff altitude above home, m (PX4's default)"),
     ParamDef("RTL_RETURN_ALT", 2.5, 0.0, 150.0, False, "RTL: climb to at least this altitude above home, m"),
-    ParamDef("MPC_XY_CRUISE", 1.0, 0.1, 20.0, False, "horizontal speed of the hold/RTL/reposition ramps, m/s"),
-    ParamDef("MPC_TKO_SPEED", 1.0, 0.1, 5.0, False, "takeoff climb speed, m/s"),
-    ParamDef("MPC_Z_V_AUTO_UP", 1.0, 0.1, 8.0, False, "climb speed of the RTL/reposition ramps, m/s"),
+    ParamDef("MPC_XY_CRUISE", 5.0, 0.1, 20.0, False, "horizontal speed of the auto modes and mission legs, m/s "
+             "(PX4's default)"),
+    ParamDef("MPC_TKO_SPEED", 1.5, 0.1, 5.0, False, "takeoff climb speed, m/s (PX4's default)"),
+    ParamDef("MPC_Z_V_AUTO_UP", 3.0, 0.1, 8.0, False, "climb speed of the auto modes, m/s (PX4's default)"),
     ParamDef("MPC_LAND_SPEED", 0.7, 0.1, 3.0, False, "landing descent speed, m/s (PX4)"),
     *GEOFENCE_PARAMS,
     *FOLLOW_PARAMS,
+    # issue 21's flight envelope (docs/plant.md: each default and where it comes from)
+    ParamDef("MPC_XY_VEL_MAX", 12.0, 0.1, 20.0, False, "horizontal speed never exceeded by the auto modes, m/s"),
+    ParamDef("MPC_Z_V_AUTO_DN", 1.5, 0.1, 4.0, False, "descent speed of the auto modes, m/s (PX4's default)"),
+    ParamDef("MPC_ACC_HOR", 3.0, 0.5, 15.0, False, "horizontal acceleration of the auto modes, m/s^2"),
+    ParamDef("MPC_ACC_UP_MAX", 4.0, 0.5, 15.0, False, "upward acceleration of the auto modes, m/s^2"),
+    ParamDef("MPC_ACC_DOWN_MAX", 3.0, 0.5, 15.0, False, "downward acceleration of the auto modes, m/s^2"),
+    ParamDef("MPC_JERK_AUTO", 4.0, 1.0, 80.0, False, "jerk of the auto modes' trajectories, m/s^3 (PX4's default)"),
+    ParamDef("MPC_TILTMAX_AIR", 45.0, 20.0, 89.0, False, "tilt the auto modes' acceleration may ask for, degrees"),
+    ParamDef("MPC_YAWRAUTO_MAX", 45.0, 5.0, 360.0, False, "heading rate of the auto modes, degrees/s (PX4)"),
+    ParamDef("MIS_DIST_1WP", 900.0, 0.0, 10000.0, False, "a mission whose first waypoint is farther from the "
+             "vehicle is not started, m; 0: no check (PX4)"),
+    ParamDef("MIS_DIST_WPS", 900.0, 0.0, 10000.0, False, "a mission with two waypoints farther apart is not "
+             "started, m; 0: no check (PX4)"),
+    ParamDef("NAV_ACC_RAD", 2.0, 0.05, 200.0, False, "waypoint acceptance radius, m (an item's param2 > 0 wins)"),
 )
 _BY_NAME = {p.name: p for p in PARAM_DEFS}
 

@@ -574,7 +574,7 @@ def test_round_trip_against_sitl_plant(plant: str, tmp_path: Path) -> None:
         # an item the file loader would refuse, sent anyway: the plant's refusal comes back in words
         with pytest.raises(MissionRejectedError, match=r"^upload rejected by the vehicle: MAV_MISSION_UNSUPPORTED: "
                                                        r"Command is not supported\.$"):
-            c.upload([*SQUARE[:2], replace(SQUARE[2], command=mavlink.MAV_CMD_DO_CHANGE_SPEED)])
+            c.upload([*SQUARE[:2], replace(SQUARE[2], command=mavlink.MAV_CMD_NAV_VTOL_TAKEOFF)])
         assert mf.same_items(c.download().items, SQUARE)  # the refused upload left the mission as it was
         c.clear()
         assert c.download().items == []

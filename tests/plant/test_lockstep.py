@@ -311,12 +311,16 @@ def test_second_mission_start_is_a_new_leg_not_a_restart(start_plant):
     legs = legs[1:] if legs[0][1] is None else legs  # the state sent before the command came has none
     tgt = [t for _, t in legs if t is not None]
     assert len(tgt) == len(legs)  # each state has its set-point: the leg to item 1
-    # the leg starts where the vehicle was (continuous), towards item 1 (3 m east, 2 m up) at MPC_XY_CRUISE 1 m/s
+    # the leg starts where the vehicle was and as it moved (continuous: the trajectory generator starts from the
+    # vehicle's state at the command; the first set-point is one period on), towards item 1 (3 m east): the
+    # horizontal speed builds up at MPC_JERK_AUTO (4 m/s^3) from rest, v = j dt^2 k (k + 1) / 2 after k periods
+    # (acceleration j dt k, well below MPC_ACC_HOR and below what the distance to stop in allows), due east
     first, st0 = tgt[0], legs[0][0]
     assert math.dist((first.x, first.y, first.z), (st0.lpn.x, st0.lpn.y, st0.lpn.z)) < 0.01
-    assert math.hypot(first.vx, first.vy, first.vz) == pytest.approx(1.0, rel=1e-5)
-    d = (0.0 - st0.lpn.x, 3.0 - st0.lpn.y, -2.0 - st0.lpn.z)
-    assert first.vy == pytest.approx(d[1] / math.hypot(*d), rel=1e-3)
+    jdt2 = 4.0 * 0.004 * 0.004
+    for n in range(len(tgt)):
+        assert tgt[n].vy == pytest.approx(jdt2 * (n + 1) * (n + 2) / 2, rel=1e-4), n
+        assert abs(tgt[n].vx) < 1e-6  # north: what the vehicle's own drift was at the command
     assert g.expect("HEARTBEAT").custom_mode == AUTO_MISSION
 
 
@@ -357,9 +361,21 @@ def test_nav_land_command_lands_closed_loop_and_disarms(start_plant, tmp_path):
 
     legs = fly_targets(c, 3000, stop=landed)
     tgt = [(st.hsq.time_usec, t) for st, t in legs if t is not None]
-    (t0, a), (t1, b) = tgt[0], tgt[50]
+    # the descent starts from the vehicle's state (here still climbing into its hover) and goes over to
+    # MPC_LAND_SPEED along the jerk-limited profile (MPC_JERK_AUTO 4 m/s^3, MPC_ACC_UP/DOWN_MAX 3-4 m/s^2: 0.88 m/s
+    # of change takes about a second, 250 periods), then holds it exactly until touchdown
+    st0, first = next((st, t) for st, t in legs if t is not None)
+    assert math.dist((first.x, first.y, first.z), (st0.lpn.x, st0.lpn.y, st0.lpn.z)) < 0.01
+    # the vehicle's vertical speed at the command, a period before this state (its own acceleration, ~6 m/s^2)
+    assert first.vz == pytest.approx(st0.lpn.vz, abs=0.03)
+    vz = np.array([t.vz for _, t in tgt])
+    at_speed = int(np.argmax(np.abs(vz - 0.7) < 1e-4))
+    assert 150 < at_speed < 350 and np.abs(vz[at_speed:] - 0.7).max() < 1e-4 and len(vz) > at_speed + 60
+    assert vz.max() <= 0.7 * (1 + 1e-3) and np.all(np.diff(vz[:at_speed]) > 0)
+    acc = np.diff(vz) / 0.004
+    assert acc.max() <= 3.0 * (1 + 1e-3) and np.abs(np.diff(acc)).max() / 0.004 < 4.1
+    (t0, a), (t1, b) = tgt[at_speed], tgt[at_speed + 50]
     assert (b.z - a.z) / ((t1 - t0) * 1e-6) == pytest.approx(0.7, rel=1e-3)  # NED z grows: down at 0.7 m/s
-    assert all(t.vz == pytest.approx(0.7, abs=1e-6) for _, t in tgt[:50])
     _, landed_text = g.expect_text("landed at t=", timeout=10.0)
     def disarmed_seen(_st: object) -> bool:
         g.poll()

@@ -110,7 +110,7 @@ def _bad(item: MissionItem, **kw) -> MissionItem:
 
 
 @pytest.mark.parametrize(("change", "result"), [
-    ({"command": 183}, M.MAV_MISSION_UNSUPPORTED),
+    ({"command": 84}, M.MAV_MISSION_UNSUPPORTED),  # NAV_VTOL_TAKEOFF (183 DO_SET_SERVO is now skipped, as PX4)
     ({"frame": 1}, M.MAV_MISSION_UNSUPPORTED_FRAME),
     ({"param1": -1.0}, M.MAV_MISSION_INVALID_PARAM1),
     ({"param1": math.nan}, M.MAV_MISSION_INVALID_PARAM1),
