@@ -105,10 +105,14 @@ class FlightModes:
         x = self.host.vehicle.x
         return np.array([x[7], x[9], x[11]])
 
-    def begin(self, phase: nav.Phase) -> None:
+    def begin(self, phase: nav.Phase, at_rest: bool = False) -> None:
         """Fly ``phase`` from the vehicle's state now (position, velocity, heading): a command mid-manoeuvre starts
-        from where the vehicle is and how it moves."""
+        from where the vehicle is and how it moves. ``at_rest``: from where it is, standing (Hold)."""
         trajectory_start(self.traj, self.host.vehicle.x)
+        if at_rest:
+            self.traj[TR_VEL:TR_VEL + 3] = 0.0
+            self.traj[TR_VEL + 3:TR_VEL + 6] = 0.0  # and no acceleration
+            self.traj[TR_YAW + 1] = 0.0
         self.phase = phase
         self._load_goal()
 
@@ -175,7 +179,9 @@ class FlightModes:
             return self._refuse(name, "landed (disarm, then arm to fly again)")
         t, pos, yaw, vel = self.host.vehicle.t_us, self.position(), self.yaw(), self.velocity()
         if mode == NavState.LOITER:
-            phase = nav.hold(pos, vel, yaw, p)
+            # Hold: the position at the command, the set-point standing (PX4's hold position); the law brakes from
+            # at most the speed the envelope allowed
+            phase = nav.Phase([nav.Goal(pos, yaw)], "hold")
         elif mode == NavState.LAND:
             phase = nav.land(pos, vel, yaw, p)
         elif mode == NavState.RTL:
@@ -203,7 +209,7 @@ class FlightModes:
                 # the timed mission resumes at the item's point and heading once the set-point is there
                 phase = nav.goto(target, self.host.missions.yaw(k), then="mission", item=k)
         self.runner = None
-        self.begin(phase)
+        self.begin(phase, at_rest=mode == NavState.LOITER)
         if mode != NavState.MISSION:
             self.host.missions.pause()
         self.mode = NavState(mode)

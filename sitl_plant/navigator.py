@@ -8,7 +8,7 @@ through the one trajectory generator (quadrotor.trajectory: jerk-limited, within
 from the vehicle's state when the mode is entered, so the set-point never jumps by more than the tracking error
 and never asks for more than the envelope.
 
-* Hold (AUTO.LOITER): brake to a stop (the stopping point of the current velocity) and hold there.
+* Hold (AUTO.LOITER): the position at the command, the set-point standing (the law brakes).
 * Takeoff: up to ``MIS_TAKEOFF_ALT`` at ``MPC_TKO_SPEED``, then Hold.
 * Land: down at ``MPC_LAND_SPEED`` until touchdown, over the stopping point.
 * RTL: up (at ``MPC_Z_V_AUTO_UP``) to ``RTL_RETURN_ALT`` if lower, across to home at ``MPC_XY_CRUISE``, then Land.
@@ -132,12 +132,6 @@ def stopping_point(pos: np.ndarray, vel: np.ndarray, p: Params) -> np.ndarray:
     vz = float(vel[2])
     out[2] += math.copysign(stop_distance(abs(vz), a_z, j), vz)
     return out
-
-
-def hold(pos: np.ndarray, vel: np.ndarray, yaw: float, p: Params) -> Phase:
-    stop = stopping_point(pos, vel, p)
-    stop[2] = max(stop[2], 0.0)
-    return Phase([Goal(stop, yaw)], "hold")
 
 
 def takeoff(pos: np.ndarray, yaw: float, alt: float, p: Params) -> Phase:

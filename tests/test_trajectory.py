@@ -96,11 +96,10 @@ def test_a_new_command_starts_from_the_vehicles_state() -> None:
     trajectory_start(tr, x)
     assert list(tr[TR_POS:TR_POS + 3]) == [1.0, 2.0, 3.0] and list(tr[TR_VEL:TR_VEL + 3]) == [4.0, -1.0, 0.5]
     assert list(tr[TR_ACC:TR_ACC + 3]) == [0.0, 0.0, 0.0] and tr[TR_YAW] == pytest.approx(7.0 - 2 * math.pi)
-    # a hold brakes to the stopping point of that velocity (a jerk-limited stop from 4.1 m/s: 4.2 m on): the
-    # set-point ends there, overshooting by millimetres at most
+    # a stop aimed at the stopping point of that velocity (a jerk-limited stop from 4.1 m/s: 4.2 m on; what
+    # Land descends over): the set-point ends there, overshooting by millimetres at most
     p = Params()
-    ph = nav.hold(tr[TR_POS:TR_POS + 3], tr[TR_VEL:TR_VEL + 3], 0.0, p)
-    goal = ph.goal.pos
+    goal = nav.stopping_point(tr[TR_POS:TR_POS + 3], tr[TR_VEL:TR_VEL + 3], p)
     out, h = run((*goal, 0.0), 5000, tr.copy())
     assert nav.stop_distance(math.hypot(4.0, 1.0), 3.0, 4.0) == pytest.approx(17 / 6 + math.sqrt(17) * 3 / 8)
     assert h[:, TR_POS].max() < goal[0] + 0.01 and np.diff(h[:, TR_POS]).min() / DT > -0.005

@@ -98,7 +98,7 @@ def test_no_fence_no_breach_on_the_same_climb(start_plant):
     set_param(g, "GF_MAX_VER_DIST", 1.5)
     set_param(g, "GF_ACTION", 0)
     takeoff(g)
-    flown = fly_targets(c, 1000)
+    flown = fly_targets(c, 1500)  # the jerk-limited takeoff (issue 21's envelope) brakes into MIS_TAKEOFF_ALT
     assert max(-st.lpn.z for st, _ in flown) > 2.0
     g.poll()
     assert VehicleEvent.GEOFENCE_BREACH not in g.events()
