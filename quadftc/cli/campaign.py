@@ -36,6 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", default=None, help="Dask scheduler address for --engine dask, tcp://HOST:8786")
     p.add_argument("--chunk", type=int, default=256, help="vehicles per task (one batch-kernel call)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--ulog", action="store_true", help="also write each flight as a ULog, DIR/ulog/FLIGHT_ID.ulg "
+                   "(each flown again in this process for its rows; docs/records.md)")
 
 
 def _fail(msg: str) -> int:
@@ -75,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     try:
         results = run_campaign(spec, path.read_text(), out, engine=args.engine, scheduler=args.scheduler,
-                               chunk=args.chunk, progress=not args.no_progress)
+                               chunk=args.chunk, progress=not args.no_progress, ulog=args.ulog)
     except SpecError as exc:
         return _fail(str(exc))
     except RuntimeError as exc:
@@ -89,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGTERM, old)
     wall = time.perf_counter() - t0
     print(f"{spec.n_flights} flights in {wall:.1f} s ({args.engine}); written: {results}, "
-          f"{out / 'summary.json'}, {out / 'summary.md'} and the figures in {out}")
+          f"{out / 'summary.json'}, {out / 'summary.md'} and the figures in {out}"
+          + (f"; a ULog per flight in {out / 'ulog'}" if args.ulog else ""))
     return 0
 
 

@@ -18,7 +18,7 @@ from quadftc.lab.progress_bar import CountBar
 
 
 def run_campaign(spec: Spec, spec_text: str, out: Path, engine: str = "local", scheduler: str | None = None,
-                 chunk: int = 256, progress: bool = True) -> Path:
+                 chunk: int = 256, progress: bool = True, ulog: bool = False) -> Path:
     store = Store(out, spec)
     store.open(spec_text)
     cols = flight_table(spec)
@@ -53,7 +53,30 @@ def run_campaign(spec: Spec, spec_text: str, out: Path, engine: str = "local", s
             bar.close()
     path = store.finish()
     report(out)
+    if ulog:
+        _write_ulogs(spec, cols, out, progress)
     return path
+
+
+def _write_ulogs(spec: Spec, cols: dict[str, list[Any]], out: Path, progress: bool) -> None:
+    """After the rows (which they leave alone): each flight flown again in this process for its ULog."""
+    from quadftc.lab.campaign.ulogs import ULOG_DIR, write_campaign_ulogs
+
+    have = len(list((out / ULOG_DIR).glob("*.ulg"))) if (out / ULOG_DIR).is_dir() else 0
+    bar = CountBar("ulog", initial=have) if progress else None
+    count = have
+
+    def done(_i: int) -> None:
+        nonlocal count
+        count += 1
+        if bar:
+            bar(count, spec.n_flights)
+
+    try:
+        write_campaign_ulogs(spec, cols, out, on_done=done)
+    finally:
+        if bar:
+            bar.close()
 
 
 def report(out: Path) -> list[Path]:
