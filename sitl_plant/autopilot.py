@@ -117,7 +117,7 @@ class Autopilot:
         self.commands = Commands(self)
         self.failsafe = Failsafe()
         self.record = Record(cfg.record, self._storage_failed) if cfg.record else None
-        self.flight_log = FlightLog.of(self, cfg.log_dir, cfg.ulog, self._storage_failed)
+        self.flight_log = FlightLog.of(self, cfg.log_dir, cfg.ulog, self._storage_failed, cfg.mcap)
         fl = self.flight_log or NO_LOG
         self.ftp = FtpServer(PlantFiles(lambda: param_entries(self.params), [
             Output(Path(p), f.flush) for p, f in ((cfg.tlog, self.tlog), (cfg.record, self.record)) if p and f],

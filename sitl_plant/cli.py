@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import logging
 import math
 import os
@@ -105,6 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the log directory: DIR/YYYY-MM-DD/HH_MM_SS.ulg per flight (UTC), as PX4 SITL's [log]")
     m.add_argument("--ulog", default=None, metavar="PATH", help="one ULog file instead, written anew at each arming")
     m.add_argument("--no-log", action="store_true", help="no ULog")
+    g.add_argument("--mcap", default=None, metavar="PATH", help="also the ULog's samples as an MCAP for Foxglove, "
+                   "written anew at each arming (needs the logs extra)")
     p.add_argument("--stats", default=None, metavar="PATH",
                    help="write loop statistics JSON at exit: state -> command latency p50/p99/max, missed deadlines "
                         "and late steps (real time), counters, link statistics")
@@ -173,7 +176,12 @@ def config_from_args(a: argparse.Namespace) -> PlantConfig:
                 except LinkError as e:
                     raise UsageError(f"{flag}: {e}") from None
                 key, ckey = (k, ckey) if flag == "--signing-key" else (key, k)
-        for flag, path in (("--tlog", a.tlog), ("--record", a.record), ("--stats", a.stats), ("--ulog", a.ulog)):
+        if a.mcap is not None and a.no_log:
+            raise UsageError("--mcap: written from the ULog's samples; allowed with --log-dir or --ulog, not --no-log")
+        if a.mcap is not None and not all(importlib.util.find_spec(m) for m in ("mcap", "foxglove_schemas_protobuf")):
+            raise UsageError("--mcap needs mcap and foxglove-schemas-protobuf: pip install 'quadftc[logs]'")
+        for flag, path in (("--tlog", a.tlog), ("--record", a.record), ("--stats", a.stats), ("--ulog", a.ulog),
+                           ("--mcap", a.mcap)):
             if path is not None:
                 check_output_file(flag, path)
         log_dir = None if a.no_log or a.ulog else a.log_dir
@@ -188,7 +196,7 @@ def config_from_args(a: argparse.Namespace) -> PlantConfig:
                        gcs=a.gcs, gcs_listen=a.gcs_listen, companion=a.companion,
                        sysid=a.sysid, home=home, realtime=a.realtime, physics_rate_hz=a.physics_rate,
                        state_rate_hz=a.state_rate, tlog=a.tlog, record=a.record, signing_key=key,
-                       log_dir=log_dir, ulog=None if a.no_log else a.ulog,
+                       log_dir=log_dir, ulog=None if a.no_log else a.ulog, mcap=a.mcap,
                        companion_signing_key=ckey,
                        resend_timeout_s=a.resend_timeout / 1000.0, loss_timeout_s=a.loss_timeout,
                        loss_action=LOSS_ACTIONS[a.loss_action], poll_s=a.poll / 1000.0, spin_s=a.spin / 1000.0,

@@ -35,6 +35,7 @@ class PlantConfig:
     record: str | None = None
     log_dir: str | None = None  # the ULog directory (sitl_plant's command line: log, as PX4 SITL's rootfs/log)
     ulog: str | None = None  # one ULog file instead, started anew at each arming
+    mcap: str | None = None  # the ULog's samples as an MCAP too, started anew at each arming
     signing_key: bytes | None = None  # every link
     companion_signing_key: bytes | None = None  # the companion link only (instead of signing_key there)
     resend_timeout_s: float = 0.05

@@ -102,17 +102,20 @@ class FlightLog:
 
     @classmethod
     def of(cls, host: LogHost, log_dir: str | None, single: str | None,
-           on_failure: Callable[[FlightLog, str], None] | None = None) -> FlightLog | None:
+           on_failure: Callable[[FlightLog, str], None] | None = None, mcap: str | None = None) -> FlightLog | None:
         if not log_dir and not single:
             return None
-        return cls(host, Path(log_dir) if log_dir else None, Path(single) if single else None, on_failure)
+        return cls(host, Path(log_dir) if log_dir else None, Path(single) if single else None, on_failure,
+                   Path(mcap) if mcap else None)
 
     def __init__(self, host: LogHost, log_dir: Path | None, single: Path | None,
-                 on_failure: Callable[[FlightLog, str], None] | None = None) -> None:
+                 on_failure: Callable[[FlightLog, str], None] | None = None, mcap: Path | None = None) -> None:
         self.host = host
         self.log_dir, self.single = log_dir, single
         self.on_failure = on_failure
         self.ulog: FlightUlog | None = None
+        self.mcap_path = mcap  # --mcap PATH: the same samples as an MCAP, written anew at each arming
+        self.mcap: Any = None  # mavframe.flight_mcap.FlightMcap while armed
         self.path: Path | None = None  # the file being written, or the last one written
         self.failure: str | None = None
         self.sample = VehicleSample()  # the estimate comes encoded (state_sent)
@@ -170,6 +173,10 @@ class FlightLog:
                 "sys_name": "quadftc", "ver_hw": "SITL", "sys_os_name": "Linux", "sys_toolchain": "CPython",
                 "ver_sw": self._ver_sw, "ver_sw_release": (major << 24) | (minor << 16) | (patch << 8) | 255,
                 "sys_uuid": f"{uid:016x}", "time_ref_utc": 0}, param_entries(h.params), sysid=h.sysid)
+            if self.mcap_path is not None:
+                from mavframe.flight_mcap import FlightMcap
+
+                self.mcap = FlightMcap(self.mcap_path, h.home)
         except OSError as exc:
             self.path = self.path or self.single or self.log_dir
             self._fail(exc)
@@ -179,6 +186,12 @@ class FlightLog:
         log.info("ulog: logging to %s", self.path)
 
     def close(self) -> None:
+        if self.mcap is not None:
+            m, self.mcap = self.mcap, None
+            try:
+                m.close()
+            except OSError as exc:
+                self._fail(exc)
         if self.ulog is not None:
             u, self.ulog = self.ulog, None
             try:
@@ -194,6 +207,10 @@ class FlightLog:
                 self._fail(exc)
 
     def _fail(self, exc: OSError) -> None:
+        if self.mcap is not None:
+            m, self.mcap = self.mcap, None
+            with contextlib.suppress(OSError):
+                m.abandon()
         if self.ulog is not None:
             u, self.ulog = self.ulog, None
             with contextlib.suppress(OSError):
@@ -261,6 +278,8 @@ class FlightLog:
             self._fault()
         try:
             u.write(t, s)
+            if self.mcap is not None:
+                self.mcap.write(t, s)  # the ULog's very sample, at its time: another writer over the same stream
         except OSError as exc:
             self._fail(exc)
 

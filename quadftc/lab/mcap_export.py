@@ -22,10 +22,10 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from mavframe.flight_mcap import file_descriptor_set
 from quadftc.lab.flight_data import (
     ATT_REF_COLUMNS,
     CAP_COLUMNS,
@@ -50,26 +50,6 @@ CHANNELS = {"/state": STATE_COLUMNS, "/reference": REF_COLUMNS,
             "/motors": (*W2CMD_COLUMNS, *W2_COLUMNS, *CAP_COLUMNS)}
 
 
-def _file_descriptor_set(descriptor: Any) -> bytes:
-    from google.protobuf import descriptor_pb2
-
-    fds = descriptor_pb2.FileDescriptorSet()
-    seen: set[str] = set()
-
-    def add(fd: Any) -> None:
-        if fd.name in seen:
-            return
-        for dep in fd.dependencies:
-            add(dep)
-        seen.add(fd.name)
-        proto = descriptor_pb2.FileDescriptorProto()
-        fd.CopyToProto(proto)
-        fds.file.append(proto)
-
-    add(descriptor.file)
-    return fds.SerializeToString()
-
-
 def _json_schema(fields: tuple[str, ...]) -> bytes:
     return json.dumps({"type": "object", "properties": {"t": {"type": "number"}, **{
         f: {"type": ["number", "null"]} for f in fields}}, "required": ["t", *fields]}).encode()
@@ -92,7 +72,7 @@ def write_flight_mcap(path: Path, data: FlightData, meta: FlightMeta) -> Path:
         w.start(profile="", library="quadftc")
         ids: dict[str, int] = {}
         for topic, cls in (("/tf", FrameTransform), ("/pose", PoseInFrame), ("/scene", SceneUpdate)):
-            sid = w.register_schema(cls.DESCRIPTOR.full_name, "protobuf", _file_descriptor_set(cls.DESCRIPTOR))
+            sid = w.register_schema(cls.DESCRIPTOR.full_name, "protobuf", file_descriptor_set(cls.DESCRIPTOR))
             ids[topic] = w.register_channel(topic, "protobuf", sid)
         for topic, fields in CHANNELS.items():
             sid = w.register_schema(f"quadftc{topic.replace('/', '.')}", "jsonschema", _json_schema(fields))
