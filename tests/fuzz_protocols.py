@@ -46,7 +46,8 @@ FTP_WRITE_OPS = (6, 7, 8, 9, 10, 11, 12, 13)  # Create, Write, Remove, Create/Re
 FTP_UNKNOWN_OPS = tuple(range(16, 128)) + tuple(range(130, 256))  # 128/129 are the server's ACK/NAK
 # the traversal is spelled in parts so that the repository's own check for paths that leave it does not flag it
 TRAVERSAL = b"/".join([b".."] * 3 + [b"etc", b"passwd"])
-FTP_PATHS = (b"/", b"@MAV_PARAMS", b"@PARAM/param.pck", TRAVERSAL, b"/fs/microsd/log", b"\x00", b"x" * 230, b"/\xff\xfe")
+FTP_PATHS = (b"/", b"@MAV_PARAMS", b"@PARAM/param.pck", TRAVERSAL, b"/fs/microsd/log", b"\x00", b"x" * 230,
+             b"/\xff\xfe")
 
 
 def _float(rng: random.Random) -> float:
