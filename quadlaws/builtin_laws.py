@@ -45,6 +45,23 @@ from quadlaws.aftc import (
 )
 from quadlaws.allocation import ALLOC_ROLL_PITCH, ALLOC_THRUST, ALLOC_YAW, allocate, symmetric_authority
 from quadlaws.cascade import attitude_reference
+from quadlaws.cascade_bumpless import cismc_bumpless, pid_bumpless
+from quadlaws.cascade_layout import (
+    COUNTERS,
+    L_AFTC,
+    L_CLIP_ASIN,
+    L_CLIP_U1,
+    L_INTEGRAL,
+    L_SIGMA,
+    N_CASCADE,
+    N_OPT,
+    OPT_COS_MIN,
+    OPT_U1_MIN,
+    OPT_YAW_MEASURED,
+    OPT_Z_FF,
+    PRM_AFT,
+    PRM_GAINS,
+)
 from quadlaws.cismc import cismc_channel
 from quadlaws.fdi import fdi_step
 from quadlaws.gains import CHANNELS, CISMC_KEYS, PidGains, load_cismc_gains, load_pid_gains
@@ -73,18 +90,6 @@ from quadrotor.model import (
     rotational_drag,
 )
 from quadrotor.resources import configs_dir
-
-# Parameter vector: the cascade's options, then the gains (CISMC: 6 x (k0, k1, K, mu); PID: 6 x (kP, kI, kD)),
-# then for aftc its parameter vector (quadlaws.aftc.AP_*).
-(OPT_Z_FF, OPT_U1_MIN, OPT_YAW_MEASURED, OPT_COS_MIN) = range(4)
-N_OPT = 4
-PRM_GAINS = N_OPT
-PRM_AFT = PRM_GAINS + 24
-# State: integrators of the six channels (CISMC sigma, PID integral), clip counters, aftc's block.
-L_SIGMA, L_INTEGRAL, L_CLIP_U1, L_CLIP_ASIN = 0, 6, 12, 13
-L_AFTC = 14
-N_CASCADE = L_AFTC
-COUNTERS = {"u1_floor": L_CLIP_U1, "arcsin": L_CLIP_ASIN}
 
 
 @dataclass(frozen=True)
@@ -331,31 +336,22 @@ def aftc_status(st: np.ndarray) -> tuple[int, int]:
     return int(st[L_AFTC + S_MOTOR]), int(st[L_AFTC + S_MODE])
 
 
-def _bumpless(kind: str) -> Any:
-    def hook(old: Any, new: Any, t: float, xm: np.ndarray, cst: np.ndarray) -> None:
-        from quadlaws.bumpless import cascade_bumpless
-
-        cascade_bumpless(kind, old, new, t, xm, cst)
-
-    return hook
-
-
 _CONTROLLERS = configs_dir() / "controllers"
 CISMC = Law(name="cismc", gains=CismcGains, n_state=N_CASCADE, step=cismc_step, pack=pack_cismc,
             load_gains=load_cismc, default_gains=_CONTROLLERS / "cismc.yaml",
             gains_doc="x, y, z, phi, theta, psi: {k0, k1, K, mu} each (Table 4; k0, k1, mu > 0)",
-            bumpless=_bumpless("cismc"), counters=COUNTERS,
+            bumpless=cismc_bumpless, counters=COUNTERS,
             summary="the paper's conditional-integrator sliding-mode cascade (Eqs. 4-7, Table 4)")
 PID = Law(name="pid", gains=PidGains, n_state=N_CASCADE, step=pid_step, pack=pack_pid, load_gains=load_pid,
           default_gains=_CONTROLLERS / "pid.yaml",
           gains_doc="table4: {x, y, z, phi, psi: [kP, kI, kD]}; presets: {NAME: {angle_scale, theta, z_feedforward}} "
                     "(--pid-preset picks one)",
-          bumpless=_bumpless("pid"), counters=COUNTERS,
+          bumpless=pid_bumpless, counters=COUNTERS,
           summary="the paper's PID cascade (Eq. 8, Table 4 under the --pid-preset reading)")
 AFTC = Law(name="aftc", gains=AftcGains, n_state=N_CASCADE + N_ASTATE, step=aftc_step, pack=pack_aftc,
            load_gains=load_aftc, default_gains=_CONTROLLERS / "aftc.yaml",
            gains_doc="fdi: {source, thresholds, debounce}; reconfiguration: {margins, tilt}; attitude: {phi, theta: "
                      "{k0, k1, K, mu}} (docs/aftc.md); the passive CISMC gains from cismc.yaml",
-           allocate=aftc_allocate, bumpless=_bumpless("cismc"), esc_period_us=aftc_esc_period,
+           allocate=aftc_allocate, bumpless=cismc_bumpless, esc_period_us=aftc_esc_period,
            report=aftc_law_report, status=aftc_status, counters=COUNTERS,
            summary="CISMC with fault detection, constrained allocation and relaxed yaw (docs/aftc.md)")

@@ -14,10 +14,15 @@ The framework keeps the shared parts: the reference (Table 3 and its mission), t
 filter and the inverse mixer (Eq. 2) after a law that outputs the virtual control u = (F, tau_phi, tau_theta,
 tau_psi), the motor range, and the verdict. A law that outputs motor w^2 itself (``output="w2"``) bypasses the
 filter and the mixer. Hooks, all optional: ``allocate`` (a kernel that replaces the inverse mixer while it
-returns True: fault-aware allocation), ``bumpless`` (initialise the law's state at a hand-over in flight),
+returns True: fault-aware allocation), ``bumpless`` (initialise the law's state at a hand-over in flight: one
+contract, :class:`Handover`),
 ``esc_period_us`` (the law reads ESC telemetry at that period), ``report`` (its findings, for summary.json),
 ``status`` (a cheap (motor, mode) pair a daemon polls every period) and ``counters`` (named slots of its state
 that count events, reported beside the framework's own).
+
+Each hook's form is a :class:`typing.Protocol` below (``Step``, ``Allocate``, ``Pack``, ``LoadGains``,
+``Bumpless``, ``EscPeriod``, ``Report``, ``Status``; a plain Python law is a ``PythonLawClass``), so a type checker
+holds a plug-in to the same contract the framework calls.
 """
 
 from __future__ import annotations
@@ -26,10 +31,10 @@ import dataclasses
 import math
 import types
 import typing
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -65,6 +70,102 @@ def step_signature(t: float, x: np.ndarray, ref: np.ndarray, prm: np.ndarray, p:
     values, zero at the start; the law owns it). Writes u (4: the virtual control, or motor w^2 for
     ``output="w2"``) and att (2: phi_d, theta_d if the law has attitude references, for the records).
     """
+
+
+class Step(Protocol):
+    """A compiled step: the arguments of :func:`step_signature`, written into ``u`` and ``att``."""
+
+    def __call__(self, t: float, x: np.ndarray, ref: np.ndarray, prm: np.ndarray, p: np.ndarray, dt: float,
+                 esc: np.ndarray, w2: np.ndarray, st: np.ndarray, u: np.ndarray, att: np.ndarray) -> None: ...
+
+
+class Allocate(Protocol):
+    """A compiled allocation (``quadlaws.law_kernels.no_allocation`` is the default): the motor w^2 for the
+    filtered u_sat into ``w2_out``, True while it allocates (False: the inverse mixer of Eq. 2 does)."""
+
+    def __call__(self, u_sat: np.ndarray, prm: np.ndarray, st: np.ndarray, w2_out: np.ndarray) -> bool: ...
+
+
+class Pack(Protocol):
+    """The gains as the float vector ``prm`` a compiled step reads, made once per flight."""
+
+    def __call__(self, gains: Any, ctx: LawContext, /) -> np.ndarray: ...
+
+
+class LoadGains(Protocol):
+    """The gains from a file (None: the law's default), where the dataclass's YAML reading does not do."""
+
+    def __call__(self, path: str | None, ctx: LawContext, /) -> Any: ...
+
+
+class EscPeriod(Protocol):
+    """The ESC telemetry period, us, the law reads at this control period (0: none)."""
+
+    def __call__(self, gains: Any, control_period_us: int, /) -> int: ...
+
+
+class Report(Protocol):
+    """The law's findings at the end of a flight, from its state, for summary.json (JSON values)."""
+
+    def __call__(self, st: np.ndarray, gains: Any, ctx: LawContext, /) -> dict[str, Any]: ...
+
+
+class Status(Protocol):
+    """A cheap (motor, mode) pair from the law's state that a daemon polls every period; (0, 0): nothing."""
+
+    def __call__(self, st: np.ndarray, /) -> tuple[int, int]: ...
+
+
+@dataclass(frozen=True)
+class LawCommand:
+    """What :attr:`Handover.probe` returns: the new law's command, attitude references and reference at the
+    switch step, for a trial state."""
+
+    u_cmd: np.ndarray  # (4,) the virtual control (or motor w^2, output="w2") before the saturation filter
+    att: np.ndarray  # (2,) phi_d, theta_d (zero if the law writes none)
+    ref: np.ndarray  # (10,) the reference at t
+
+
+@dataclass(frozen=True, eq=False)
+class Handover:
+    """A switch of law in flight (the one ``bumpless`` contract): the new law's first command should equal
+    ``u_sat``, the saturation filter's state, which the framework hands over as it is.
+
+    A compiled law's hook (:class:`Bumpless`) sets ``state``, its own state (``n_state`` values, zero on entry; no
+    framework offsets), and may try a state with ``probe`` (one control step of the real kernel, nothing kept). A
+    plain Python law's optional ``bumpless(t, x, u_sat)`` method is told ``t``, ``x`` and ``u_sat``."""
+
+    t: float  # mission time of the switch step, s
+    x: np.ndarray  # the measured state at t (as Step's x)
+    u_sat: np.ndarray  # (4,) the filter state the first command should equal (a copy)
+    state: np.ndarray  # the new law's state, to set in place
+    prm: np.ndarray  # the new law's parameter vector (Law.pack)
+    gains: Any  # the new law's gains
+    old_law: Law  # the law that flew until now
+    old_state: np.ndarray  # its state (its own layout, a copy)
+    old_attitude: tuple[float, float]  # the phi_d, theta_d it last commanded
+    probe: Callable[[np.ndarray], LawCommand]
+
+
+class Bumpless(Protocol):
+    """A compiled law's hand-over hook (see :class:`Handover`)."""
+
+    def __call__(self, handover: Handover, /) -> None: ...
+
+
+class PythonLaw(Protocol):
+    """A plain Python law, as built: ``update`` returns the 4 outputs (u, or motor w^2 with output="w2"). It may
+    also have an ``attitude_reference`` attribute (phi_d, theta_d) and a ``bumpless(t, x, u_sat)`` method."""
+
+    def reset(self) -> None: ...
+
+    def update(self, t: float, x: np.ndarray, ref: np.ndarray) -> Sequence[float] | np.ndarray: ...
+
+
+class PythonLawClass(Protocol):
+    """``Law.python``: the class, built once per flight with the gains, the nominal airframe and the period."""
+
+    def __call__(self, gains: Any, airframe: Airframe, dt: float, /) -> PythonLaw: ...
 
 
 def _type_name(tp: object) -> str:
@@ -189,15 +290,15 @@ class Law:
     default_gains: Path | str | None = None
     n_state: int = 0
     output: str = "u"
-    step: Callable[..., None] | None = None
-    python: type | None = None
-    pack: Callable[[Any, LawContext], np.ndarray] = _empty
-    load_gains: Callable[[str | None, LawContext], Any] | None = None
-    allocate: Callable[..., bool] | None = None
-    bumpless: Callable[..., None] | None = None
-    esc_period_us: Callable[[Any, int], int] | None = None
-    report: Callable[[np.ndarray, Any, LawContext], dict[str, Any]] | None = None
-    status: Callable[[np.ndarray], tuple[int, int]] | None = None
+    step: Step | None = None
+    python: PythonLawClass | None = None
+    pack: Pack = _empty
+    load_gains: LoadGains | None = None
+    allocate: Allocate | None = None
+    bumpless: Bumpless | None = None
+    esc_period_us: EscPeriod | None = None
+    report: Report | None = None
+    status: Status | None = None
     counters: dict[str, int] = field(default_factory=dict)
     summary: str = ""
     gains_doc: str = ""  # the gains file's layout in words, where the dataclass's fields do not tell it
@@ -211,7 +312,8 @@ class Law:
         if (self.step is None) == (self.python is None):
             raise LawError(f"law {self.name}: give exactly one of step (a compiled kernel) or python (a class)")
         if self.python is not None and not (hasattr(self.python, "update") and hasattr(self.python, "reset")):
-            raise LawError(f"law {self.name}: python class {self.python.__name__} needs reset() and update()")
+            cls = getattr(self.python, "__name__", self.python)
+            raise LawError(f"law {self.name}: python class {cls} needs reset() and update()")
         if not (isinstance(self.n_state, int) and self.n_state >= 0):
             raise LawError(f"law {self.name}: n_state {self.n_state!r} is not allowed; allowed: an integer >= 0")
         if self.gains is not None and not dataclasses.is_dataclass(self.gains):
