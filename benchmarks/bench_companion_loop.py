@@ -37,10 +37,10 @@ sys.path[:0] = [str(REPO), str(REPO / "tests" / "companion")]
 import numpy as np  # noqa: E402
 
 from companion.lockstep import LockstepResponder  # noqa: E402
-from companion.mav import LOCKSTEP_FLAG, mavlink  # noqa: E402
 from companion.state_input import STATE_MESSAGES, StateAssembler  # noqa: E402
 from companion.stats import LoopStats  # noqa: E402
 from mavframe import FrameDecoder, FramePacker  # noqa: E402
+from mavframe.dialect import LOCKSTEP_FLAG, mavlink  # noqa: E402
 from quadlaws.controller import Controller, ControllerConfig  # noqa: E402
 from quadrotor.airframe import load_airframe  # noqa: E402
 from quadrotor.geodetic import Home  # noqa: E402

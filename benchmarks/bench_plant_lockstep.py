@@ -26,6 +26,7 @@ sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
 
+from mavframe.dialect import mavlink as M  # noqa: E402, N812
 from quadrotor.airframe import load_airframe  # noqa: E402
 from quadrotor.geodetic import Home  # noqa: E402
 from quadrotor.mission import items_from_points  # noqa: E402
@@ -33,7 +34,6 @@ from quadrotor.physics import Vehicle  # noqa: E402
 from sitl_plant.framing import FramePacker, parse_hil_actuator_controls  # noqa: E402
 from sitl_plant.links import Link  # noqa: E402
 from sitl_plant.lockstep import StatePacker  # noqa: E402
-from sitl_plant.mav import mavlink as M  # noqa: E402, N812
 
 HSQ_ID = struct.pack("<I", M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION)[:3]
 

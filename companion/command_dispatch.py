@@ -25,9 +25,9 @@ from companion.commands import (
 )
 from companion.config import CompanionConfig
 from companion.lockstep import LockstepResponder
-from companion.mav import mavlink
 from companion.param_client import ParamClient
 from companion.state_input import MeasuredState
+from mavframe.dialect import mavlink
 from quadlaws.controller import Controller, ControllerConfig
 from quadrotor.fault import FAULT_CODE_BY_KIND
 from quadrotor.mission import Schedule

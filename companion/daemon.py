@@ -43,7 +43,6 @@ from companion.command_dispatch import CommandDispatch
 from companion.config import CompanionConfig, CompanionConfigError
 from companion.link import MavLink
 from companion.lockstep import N_CONTROLS, LockstepResponder
-from companion.mav import ARMED, COMPANION_COMPONENT_ID, LOCKSTEP_FLAG, mavlink
 from companion.mission_sync import MissionSync, placeholder_schedule
 from companion.mqtt_bridge import MqttBridge
 from companion.param_client import ParamClient
@@ -55,6 +54,7 @@ from companion.task_stop import cancel_until_done
 from companion.telemetry import telemetry_sample
 from companion.vehicle_events import VehicleEvents
 from mavframe import param_value as param_wire
+from mavframe.dialect import ARMED, COMPANION_COMPONENT_ID, LOCKSTEP_FLAG, mavlink
 from mavframe.statustext import STATUSTEXT_LEN, text_field
 from mavframe.vehicle_events import event_message
 from quadlaws.controller import Controller, ControllerConfig

@@ -28,10 +28,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from companion.mav import mavlink
 from companion.wire_checks import invalid_reason
 from mavframe import FrameDecoder, FramePacker, install_signature_check
 from mavframe.connection import LinkError, parse_url
+from mavframe.dialect import mavlink
 
 log = logging.getLogger(__name__)
 

@@ -17,10 +17,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from companion.mav import FLYING_MODE
 from companion.record import FlightRecord
 from companion.state_input import MeasuredState
 from companion.stats import LoopStats
+from mavframe.dialect import FLYING_MODE
 from quadlaws.bumpless import bumpless_switch
 from quadlaws.controller import C_USAT, C_W2, O_W2, Controller
 

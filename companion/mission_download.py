@@ -15,7 +15,7 @@ import asyncio
 from collections.abc import Callable
 from typing import Any
 
-from companion.mav import mavlink
+from mavframe.dialect import mavlink
 from mavframe.mission_protocol import DOWNLOAD_TYPES, MISSION, Download, MissionTransferError, Timeouts
 from quadrotor.mission import MissionItem
 

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.mav import mavlink
+from mavframe.dialect import mavlink
 from mavframe.retransmission import Retransmission
 
 PARAM_TIMEOUT_S = 0.5

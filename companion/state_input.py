@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.mav import mavlink
+from mavframe.dialect import mavlink
 from quadrotor.geodetic import Home
 from quadrotor.wire import STATE_SOURCES, HilFields, decode_hil, decode_standard_into
 

@@ -12,11 +12,11 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
+from mavframe.dialect import mavlink as mav
 from mavframe.statustext import chunks as statustext_chunks
 from mavframe.vehicle_events import event_message
 from quadrotor.protocol import VehicleEvent
 from sitl_plant.links import Address, Link
-from sitl_plant.mav import mavlink as mav
 from sitl_plant.rate_limit import TokenBucket
 
 log = logging.getLogger("sitl_plant")

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from mavframe.dialect import mavlink as mav
 from quadrotor.airframe import load_airframe
 from quadrotor.fault import FAULT_CODE_BY_KIND
 from quadrotor.physics import Timing, Vehicle
@@ -40,7 +41,6 @@ from sitl_plant.lifecycle import Lifecycle
 from sitl_plant.links import Link
 from sitl_plant.lockstep import LockstepCounters, StatePacker, clamp_controls
 from sitl_plant.log_server import LogServer
-from sitl_plant.mav import mavlink as mav
 from sitl_plant.mission_server import MissionServer
 from sitl_plant.pacing import Lockstep, RealTime, WallSlots
 from sitl_plant.param_service import FaultMonitor, ParamService

@@ -19,6 +19,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from mavframe.dialect import mavlink as mav
 from quadrotor.airframe import Airframe
 from quadrotor.fault import Fault
 from quadrotor.geodetic import Home, geodetic_to_enu
@@ -36,7 +37,6 @@ from quadrotor.protocol import (
 from sitl_plant.failsafe import Failsafe
 from sitl_plant.flight_modes import FlightModes
 from sitl_plant.links import Address, Link
-from sitl_plant.mav import mavlink as mav
 from sitl_plant.mission_server import MissionServer
 from sitl_plant.param_service import ParamService
 from sitl_plant.params import ALL_MOTORS, Params

@@ -27,13 +27,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from mavframe.dialect import mavlink as mav
 from mavframe.flight_ulog import FlightUlog, Status, VehicleSample
 from mavframe.px4_topics import NAV_STATE_BY_SUB_MODE, NAV_STATE_TERMINATION
 from quadrotor.geodetic import Home
 from quadrotor.physics import Vehicle
 from quadrotor.storage import describe
 from sitl_plant.ftp_files import param_entries
-from sitl_plant.mav import mavlink as mav
 from sitl_plant.params import PARAM_DEFS, Params
 
 log = logging.getLogger("sitl_plant")

@@ -12,6 +12,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from mavframe.dialect import mavlink as mav
 from quadrotor.mission import MAV_CMD_NAV_LAND
 from quadrotor.physics import Vehicle
 from quadrotor.protocol import (
@@ -25,7 +26,6 @@ from quadrotor.protocol import (
 )
 from sitl_plant import navigator as nav
 from sitl_plant.failsafe import Failsafe
-from sitl_plant.mav import mavlink as mav
 from sitl_plant.mission_server import MissionServer
 from sitl_plant.params import LOSS_LAND, Params
 

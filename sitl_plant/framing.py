@@ -6,7 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 from mavframe import MAGIC_V2, FrameDecoder, FramePacker, crc, split_frames
-from sitl_plant.mav import mavlink
+from mavframe.dialect import mavlink
 
 __all__ = ["MAGIC_V2", "FramePacker", "crc", "parse_hil_actuator_controls", "split_frames"]
 

@@ -19,9 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mavframe.dialect import mavlink as mav
 from quadrotor.geodetic import Home, geodetic_to_enu
 from quadrotor.mission import RELATIVE_FRAMES, MissionItem
-from sitl_plant.mav import mavlink as mav
 
 FENCE_RETURN_POINT = mav.MAV_CMD_NAV_FENCE_RETURN_POINT  # 5000
 POLYGON_INCLUSION = mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION  # 5001

@@ -24,13 +24,13 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from mavframe.dialect import mavlink as mav
 from quadrotor.geodetic import Home
 from quadrotor.physics import Vehicle
 from quadrotor.protocol import VehicleEvent
 from sitl_plant.failsafe import Failsafe
 from sitl_plant.flight_modes import FlightModes, NavState
 from sitl_plant.geofence import Area, PlanError, fence_areas, item_enu
-from sitl_plant.mav import mavlink as mav
 from sitl_plant.mission_server import MissionServer
 from sitl_plant.params import Params
 from sitl_plant.plan_server import FENCE, PlanServer

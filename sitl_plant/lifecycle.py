@@ -13,6 +13,7 @@ import time
 from enum import Enum
 from typing import Any, Protocol
 
+from mavframe.dialect import mavlink as mav
 from quadrotor.physics import Vehicle
 from quadrotor.protocol import MODE_NAMES, VehicleEvent
 from sitl_plant import navigator as nav
@@ -20,7 +21,6 @@ from sitl_plant.clocks import BootClock
 from sitl_plant.failsafe import ACTION_NAMES, Failsafe
 from sitl_plant.flight_log import FlightLog
 from sitl_plant.flight_modes import FlightModes, NavState
-from sitl_plant.mav import mavlink as mav
 from sitl_plant.mission_server import MissionServer
 from sitl_plant.pacing import Lockstep, RealTime, WallSlots
 from sitl_plant.param_service import FaultMonitor

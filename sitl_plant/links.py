@@ -20,8 +20,8 @@ from typing import Any
 from mavframe import install_signature_check
 from mavframe import signing_key as _signing_key
 from mavframe.connection import LinkError, parse_url
+from mavframe.dialect import mavlink
 from sitl_plant.framing import split_frames
-from sitl_plant.mav import mavlink
 from sitl_plant.tlog import Tlog
 
 log = logging.getLogger(__name__)

@@ -13,11 +13,11 @@ from typing import Any
 
 import numpy as np
 
+from mavframe.dialect import mavlink as mav
 from quadrotor.geodetic import Home
 from quadrotor.wire import HilFields, encode_hil, encode_standard_into
 from sitl_plant.framing import FramePacker
 from sitl_plant.links import Link
-from sitl_plant.mav import mavlink as mav
 
 
 @dataclass

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+from mavframe.dialect import mavlink as mav
 from sitl_plant.links import Address, Link
-from sitl_plant.mav import mavlink as mav
 
 DATA_LEN = 90  # LOG_DATA.data
 PACKETS_PER_TURN = 16

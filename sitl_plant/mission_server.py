@@ -25,6 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from mavframe.dialect import mavlink as mav
 from mavframe.mission_protocol import item_from_message, item_message
 from mavframe.retransmission import Retransmission
 from quadrotor.geodetic import Home
@@ -38,7 +39,6 @@ from quadrotor.mission import (
     validate_item,
 )
 from quadrotor.protocol import VehicleEvent
-from sitl_plant.mav import mavlink as mav
 
 log = logging.getLogger(__name__)
 

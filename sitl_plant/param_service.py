@@ -10,11 +10,11 @@ from typing import Any
 import numpy as np
 
 from mavframe import param_value as param_wire
+from mavframe.dialect import mavlink as mav
 from quadrotor.fault import Fault
 from quadrotor.physics import Vehicle
 from quadrotor.protocol import VehicleEvent
 from sitl_plant.links import Address, Link
-from sitl_plant.mav import mavlink as mav
 from sitl_plant.params import ALL_MOTORS, PARAM_DEFS, ParamError, Params
 
 INTEGER_PARAMS = {d.name: d.integer for d in PARAM_DEFS}

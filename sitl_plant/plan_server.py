@@ -15,11 +15,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from mavframe.dialect import mavlink as mav
 from mavframe.mission_protocol import item_from_message, item_message
 from mavframe.retransmission import Retransmission
 from quadrotor.mission import MissionItem
 from sitl_plant.geofence import MAX_FENCE_ITEMS, MAX_RALLY_POINTS, FenceChecker, PlanError, check_rally_item
-from sitl_plant.mav import mavlink as mav
 from sitl_plant.mission_server import ACK_REPEAT_S, REQUESTS, RETRY_S
 
 FENCE, RALLY = mav.MAV_MISSION_TYPE_FENCE, mav.MAV_MISSION_TYPE_RALLY

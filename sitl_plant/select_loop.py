@@ -19,12 +19,12 @@ from contextlib import AbstractContextManager
 from typing import Any, Protocol
 
 from mavframe import is_signed
+from mavframe.dialect import mavlink as mav
 from sitl_plant.commands import Commands
 from sitl_plant.framing import parse_hil_actuator_controls
 from sitl_plant.ftp import FtpServer
 from sitl_plant.links import Address, Link
 from sitl_plant.log_server import LOG_REQUESTS, LogServer
-from sitl_plant.mav import mavlink as mav
 from sitl_plant.mission_server import MissionServer
 from sitl_plant.pacing import Lockstep, RealTime, WallSlots
 from sitl_plant.param_service import ParamService

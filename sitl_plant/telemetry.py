@@ -15,13 +15,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from mavframe.dialect import mavlink as mav
 from quadrotor.esc import esc_rpm
 from quadrotor.geodetic import Home, enu_to_geodetic
 from quadrotor.physics import Vehicle
 from quadrotor.protocol import FLIGHT_T0_NAME, PX4_MAIN_AUTO, px4_custom_mode
 from quadrotor.wire import HilFields, encode_hil, encode_standard_into
 from sitl_plant.clocks import BootClock
-from sitl_plant.mav import mavlink as mav
 from sitl_plant.mission_server import MissionServer
 
 M = mav

@@ -17,7 +17,7 @@ import tomllib
 from pathlib import Path
 
 from mavframe import FrameDecoder, FramePacker
-from sitl_plant.mav import mavlink
+from mavframe.dialect import mavlink
 
 ROOT = Path(__file__).resolve().parents[1]
 # The parser's whole state between frames, as MAVLink.__init__ sets it and Link.parse resets it.

@@ -7,17 +7,12 @@ waiting, so nothing the vehicle reports (a crash ``STATUSTEXT`` during a ``COMMA
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MAVLINK20", "1")
-
 import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from pymavlink import mavutil
-from pymavlink.dialects.v20 import common as mavlink
-
+from mavframe.dialect import common as mavlink
+from mavframe.dialect import mavutil
 from mavframe.retransmission import Retransmission
 from mavframe.statustext import StatusTextReader, text_field
 from mavframe.vehicle_events import EventReader, HeardEvent

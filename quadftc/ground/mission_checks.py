@@ -5,7 +5,6 @@ whose errors name the file, the item and the field."""
 from __future__ import annotations
 
 import math
-import os
 import struct
 from dataclasses import dataclass
 from decimal import ROUND_HALF_EVEN, Decimal
@@ -13,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from mavframe.dialect import common  # the standard's names, for error messages
 from quadrotor.geodetic import Home
 from quadrotor.mission import POSITION_COMMANDS, SUPPORTED_FRAMES, MissionError, MissionItem, validate_item
 
@@ -112,9 +112,6 @@ def check_supported(where: Where, field: str, value: int, supported: Any, enum: 
 
 
 def mav_enum_name(enum: str, value: int) -> str | None:
-    os.environ.setdefault("MAVLINK20", "1")
-    from pymavlink.dialects.v20 import common  # only for names in error messages
-
     entry = common.enums.get(enum, {}).get(value)
     if entry is None or entry.name.endswith("_ENUM_END"):
         return None

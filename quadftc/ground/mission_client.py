@@ -18,17 +18,12 @@ Every wait has a deadline and every loop a bound: an operation cannot take longe
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MAVLINK20", "1")
-
 import time
 from dataclasses import dataclass, replace
 from typing import Any
 
-from pymavlink import mavutil
-from pymavlink.dialects.v20 import common as mavlink
-
+from mavframe.dialect import common as mavlink
+from mavframe.dialect import mavutil
 from mavframe.mission_protocol import (
     DOWNLOAD_TYPES,
     Download,

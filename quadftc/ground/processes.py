@@ -31,13 +31,13 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
 
 
 def child_env() -> dict[str, str]:
-    """The environment of a child: MAVLink 2, and the source tree on PYTHONPATH (no install needed)."""
+    """The environment of a child: the source tree on PYTHONPATH (no install needed). MAVLink 2 needs nothing here:
+    each daemon imports pymavlink through mavframe.dialect, which sets it."""
     env = dict(os.environ)
     src = str(Path(quadrotor.__file__).resolve().parents[1])  # the directory that holds the packages
     paths = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
     if src not in paths:
         env["PYTHONPATH"] = os.pathsep.join([src, *paths])
-    env["MAVLINK20"] = "1"
     env.setdefault("PYTHONUNBUFFERED", "1")
     return env
 

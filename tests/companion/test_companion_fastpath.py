@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.mav import COMPANION_COMPONENT_ID, LOCKSTEP_FLAG, mavlink
 from companion.state_input import STATE_MESSAGES, StateAssembler
 from mavframe import FrameDecoder, FramePacker
+from mavframe.dialect import COMPANION_COMPONENT_ID, LOCKSTEP_FLAG, mavlink
 from quadrotor.geodetic import Home
 from sitl_plant.links import Link
 from sitl_plant.lockstep import StatePacker

@@ -20,8 +20,8 @@ from companion_stack import (
     wait_log,
 )
 
-from companion.mav import px4_mode_is_mission
 from companion.record import OUT_INDEX, read_record
+from mavframe.dialect import px4_mode_is_mission
 from quadrotor.geodetic import Home
 from quadrotor.mission import items_from_points
 from quadrotor.protocol import VehicleEvent

@@ -13,9 +13,9 @@ from companion_stack import square_items
 
 from companion import mqtt_bridge
 from companion.commands import ClearFault, CommandError, Disarm, InjectFault, SetController, parse_command
-from companion.mav import mavlink
 from companion.mission_download import MissionDownloader, MissionDownloadError
 from companion.mqtt_bridge import MqttBridge, MqttConfig, MqttConfigError
+from mavframe.dialect import mavlink
 from mavframe.mission_protocol import Timeouts
 from quadlaws.bumpless import bumpless_switch
 from quadlaws.controller import C_USAT, O_UCMD, Controller, ControllerConfig

@@ -9,10 +9,10 @@ import pytest
 from companion_stack import square_items
 
 from companion.lockstep import ZERO_CONTROLS, LockstepResponder
-from companion.mav import FLYING_MODE, PX4_AUTO_MISSION, mavlink, px4_mode_is_mission
 from companion.record import COLUMNS, OUT_INDEX, FlightRecord, read_record
 from companion.state_input import MeasuredState, StateAssembler
 from companion.stats import LoopStats
+from mavframe.dialect import FLYING_MODE, PX4_AUTO_MISSION, mavlink, px4_mode_is_mission
 from quadlaws.controller import O_W2, Controller, ControllerConfig
 from quadrotor.airframe import load_airframe
 from quadrotor.geodetic import Home

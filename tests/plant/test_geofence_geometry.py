@@ -9,6 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from mavframe.dialect import mavlink as mav
 from quadrotor.geodetic import Home, enu_to_geodetic
 from quadrotor.mission import MissionItem
 from sitl_plant.geofence import (
@@ -24,7 +25,6 @@ from sitl_plant.geofence import (
     item_enu,
 )
 from sitl_plant.geofence_monitor import GeofenceMonitor
-from sitl_plant.mav import mavlink as mav
 from sitl_plant.params import Params
 
 HOME = Home()
