@@ -10,12 +10,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import TextIO
 
 import numpy as np
 
 from quadlaws.controller import O_PHID, O_REF, O_THETAD, O_UCMD, O_USAT, O_W2
-from quadrotor.storage import abandon, describe
+from quadrotor.storage import RowFile
 
 HEADER = ("t_us,x_ref,y_ref,z_ref,vx_ref,vy_ref,vz_ref,ax_ref,ay_ref,az_ref,psi_ref,"
           "F_cmd,tau_phi_cmd,tau_theta_cmd,tau_psi_cmd,F,tau_phi,tau_theta,tau_psi,"
@@ -28,22 +27,24 @@ _BLOCK = 2500
 
 
 class FlightRecord:
-    """Appends rows to ``path`` (the header is written when the file is opened)."""
+    """Appends rows to ``path`` (the header is written when the file is opened) through the writer the plant's
+    record shares (quadrotor.storage.RowFile): a write the disk fails cuts the file to whole rows, calls
+    ``on_failure(record, error)`` once and ends the recording until the next mission."""
 
     def __init__(self, path: str | Path, on_failure: Callable[[FlightRecord, str], None] | None = None) -> None:
         self.path = Path(path)
         self._rows: list[str] = []
-        self._file: TextIO | None = None
+        self._file = RowFile(self.path, HEADER, self._failed)
         self.rows_written = 0
-        # the disk failed a write (quadrotor.storage): the record is cut to whole rows and no more is written
         self.on_failure = on_failure
-        self.failure: str | None = None
+
+    @property
+    def failure(self) -> str | None:
+        return self._file.failure
 
     def __enter__(self) -> FlightRecord:
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = self.path.open("w", newline="")
-        self._file.write(HEADER + "\n")
-        self._file.flush()
+        self._file.open()
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -53,21 +54,11 @@ class FlightRecord:
         """A new mission: the file starts again with the header (and a disk that failed is tried again)."""
         self._rows.clear()
         self.rows_written = 0
-        try:
-            if self._file is None:
-                if self.failure is None:
-                    return
-                self._file = self.path.open("w", newline="")
-            self.failure = None
-            self._file.seek(0)
-            self._file.truncate()
-            self._file.write(HEADER + "\n")
-            self._file.flush()
-        except OSError as exc:
-            self._fail(exc)
+        if self._file.is_open or self._file.failure is not None:
+            self._file.start()
 
     def add(self, t_us: int, out: np.ndarray) -> None:
-        if self._file is None:
+        if not self._file.is_open:
             return
         # Formatted now (~10 us) rather than at the flush, so a block write never stalls the loop for long.
         self._rows.append(f"{t_us}," + ",".join(map(repr, out[OUT_INDEX].tolist())))
@@ -75,34 +66,19 @@ class FlightRecord:
             self.flush()
 
     def flush(self) -> None:
-        if self._file is None:
-            return
-        try:
-            if self._rows:
-                self._file.write("\n".join(self._rows) + "\n")
-                self.rows_written += len(self._rows)
-                self._rows.clear()
-            self._file.flush()
-        except OSError as exc:
-            self._fail(exc)
+        if self._rows and self._file.write("\n".join(self._rows) + "\n"):
+            self.rows_written += len(self._rows)
+        self._rows.clear()
+        self._file.flush()
 
     def close(self) -> None:
-        if self._file is not None:
-            self.flush()
-        if self._file is not None:
-            try:
-                self._file.close()
-            except OSError as exc:
-                self._fail(exc)
-            self._file = None
+        self.flush()
+        self._file.close()
 
-    def _fail(self, exc: OSError) -> None:
-        abandon(self._file, self.path, lines=True)
-        self._file = None
+    def _failed(self, error: str) -> None:
         self._rows.clear()
-        self.failure = describe(exc)
         if self.on_failure is not None:
-            self.on_failure(self, self.failure)
+            self.on_failure(self, error)
 
 
 def read_record(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

@@ -10,11 +10,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import IO
 
 import numpy as np
 
-from quadrotor.storage import abandon, describe
+from quadrotor.storage import RowFile
 
 STATE_NAMES = ("phi", "dphi", "theta", "dtheta", "psi", "dpsi", "x", "dx", "y", "dy", "z", "dz")
 _ROW = "%d," + ",".join(["%.17g"] * 24) + "\n"  # one format string: twice as fast as joining reprs
@@ -23,70 +22,53 @@ HEADER = ",".join(("t_us", *STATE_NAMES, *(f"w2_cmd_{i}" for i in range(1, 5)), 
 
 
 class Record:
-    """``on_failure(record, error)`` is called once when the disk fails a write (quadrotor.storage): the record is
-    then cut to its last whole row, ``failure`` says why, and the rest of the mission is not recorded."""
+    """``on_failure(record, error)`` is called once when the disk fails a write (quadrotor.storage.RowFile, the
+    writer the companion's record shares): the record is then cut to its last whole row, ``failure`` says why, and
+    the rest of the mission is not recorded."""
 
     def __init__(self, path: str | Path, on_failure: Callable[[Record, str], None] | None = None) -> None:
         self.path = Path(path)
-        self._f: IO[str] | None = None
+        self._file = RowFile(self.path, HEADER, self._failed, buffering=1 << 16)
         self.rows = 0
         self._ended = False
+        self._t_us: int | None = None  # the row being written, for failed_at_us
         self.on_failure = on_failure
-        self.failure: str | None = None
         self.failed_at_us: int | None = None
 
+    @property
+    def failure(self) -> str | None:
+        return self._file.failure
+
     def start(self) -> None:
-        self.close()
-        self.failure = self.failed_at_us = None  # a new mission tries the disk again
+        self.failed_at_us = None  # a new mission tries the disk again
         self.rows = 0
         self._ended = False
-        try:
-            self._f = open(self.path, "w", buffering=1 << 16)  # noqa: SIM115 - owned until close()
-            self._f.write(HEADER + "\n")
-        except OSError as exc:
-            self._fail(exc, 0)
+        self._t_us = 0
+        self._file.start()
 
     def row(self, t_us: int, x: list[float], w2_cmd: list[float], w2: np.ndarray, cap: np.ndarray) -> None:
-        if self._f is None:
-            return
-        try:
-            self._f.write(_ROW % (t_us, *x, *w2_cmd, *w2.tolist(), *cap.tolist()))
-        except OSError as exc:
-            self._fail(exc, t_us)
-            return
-        self.rows += 1
+        self._t_us = t_us
+        if self._file.write(_ROW % (t_us, *x, *w2_cmd, *w2.tolist(), *cap.tolist())):
+            self.rows += 1
 
     def end(self, t_us: int, x: list[float]) -> None:
         """The last row: the state at the end of the last period flown (a crash inside it shows only here),
         with the command columns empty (nan). Written once per mission."""
-        if self._f is None or self._ended or self.rows == 0:
+        if not self._file.is_open or self._ended or self.rows == 0:
             return
-        try:
-            self._f.write(f"{t_us},{','.join(map(repr, x))}{',nan' * 12}\n")
-        except OSError as exc:
-            self._fail(exc, t_us)
-            return
-        self._ended = True
+        self._t_us = t_us
+        if self._file.write(f"{t_us},{','.join(map(repr, x))}{',nan' * 12}\n"):
+            self._ended = True
 
     def flush(self) -> None:
-        if self._f is not None:
-            try:
-                self._f.flush()
-            except OSError as exc:
-                self._fail(exc, None)
+        self._t_us = None
+        self._file.flush()
 
     def close(self) -> None:
-        if self._f is not None:
-            try:
-                self._f.close()
-            except OSError as exc:
-                self._fail(exc, None)
-            self._f = None
+        self._t_us = None
+        self._file.close()
 
-    def _fail(self, exc: OSError, t_us: int | None) -> None:
-        abandon(self._f, self.path, lines=True)
-        self._f = None
-        self.failure = describe(exc)
-        self.failed_at_us = t_us
+    def _failed(self, error: str) -> None:
+        self.failed_at_us = self._t_us
         if self.on_failure is not None:
-            self.on_failure(self, self.failure)
+            self.on_failure(self, error)
