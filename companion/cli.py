@@ -8,13 +8,18 @@ import logging
 import sys
 from typing import TYPE_CHECKING
 
+from companion.config import CompanionConfig
+from companion.daemon import Companion
+from companion.link import LinkError
+from companion.mqtt_bridge import MqttConfig
 from mavframe import signing_key
 from mavframe.connection import parse_url
+from quadlaws.aftc import load_aftc_config
 from quadlaws.controller import ControllerConfig
-from quadlaws.gains import GainsError, pid_presets
+from quadlaws.gains import GainsError, load_pid_gains, pid_presets
 from quadlaws.law import LawContext
 from quadlaws.reference import REFERENCE_MODES
-from quadlaws.registry import law_names
+from quadlaws.registry import get_law, law_names
 from quadrotor.airframe import AirframeError, preset_names
 from quadrotor.cli_parser import ArgumentParser, naming_flag
 from quadrotor.cli_paths import check_input_file, check_output_file
@@ -116,10 +121,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def config_from_args(a: argparse.Namespace) -> CompanionConfig:
-    from companion.config import CompanionConfig
-    from companion.mqtt_bridge import MqttConfig
-    from quadlaws.registry import get_law
-
     try:
         get_law(a.controller)
     except ValueError as exc:
@@ -168,17 +169,13 @@ def config_from_args(a: argparse.Namespace) -> CompanionConfig:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s companion %(levelname)s %(message)s")
-    from companion.daemon import Companion
-    from companion.link import LinkError
 
     try:
         cfg = config_from_args(args)
         companion = Companion(cfg)
         # validate gains and presets now, not at the first switch
-        from quadlaws.gains import load_pid_gains
         load_pid_gains(cfg.controller.pid_preset, cfg.controller.pid_gains)
         if cfg.controller.aftc:  # a switch to aftc in flight reads it: refuse a bad file now
-            from quadlaws.aftc import load_aftc_config
             load_aftc_config(cfg.controller.aftc)
         cfg.controller.law_spec.read_gains(cfg.controller.gains, LawContext(companion.airframe, cfg.controller,
                                                                             1.0 / cfg.rate_hz))

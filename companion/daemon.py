@@ -62,7 +62,7 @@ from quadrotor.airframe import load_airframe
 from quadrotor.mission import Schedule
 from quadrotor.protocol import VehicleEvent
 from quadrotor.storage import describe
-from quadrotor.wire import decode_hil
+from quadrotor.wire import decode_hil, encode_hil
 
 __all__ = ["Companion", "CompanionConfig", "CompanionConfigError"]
 
@@ -115,8 +115,6 @@ class Companion:
         ctl.update(0.0, xm)
         StateAssembler("standard", self.cfg.home).feed_values(0, (0.0,) * 6, (0.0,) * 6)
         if self.cfg.state_source == "hil":
-            from quadrotor.wire import encode_hil
-
             decode_hil(encode_hil(np.zeros(12), self.cfg.home), self.cfg.home)
         self.stats.reset_compute()
 

@@ -27,8 +27,11 @@ from typing import Any
 
 import numpy as np
 
+from quadlaws.law import step_signature
+from quadlaws.registry import get_law
 from quadlaws.saturation import saturation_filter
-from quadrotor.jit import JIT_ENABLED, borrowing_kernel, inline_kernel
+from quadrotor import jit
+from quadrotor.jit import JIT_ENABLED, borrowing_kernel, inline_kernel, numba_types
 from quadrotor.mixer import apply4
 
 # Controller state vector: the framework's header, then the law's own state (Law.n_state values).
@@ -116,8 +119,6 @@ OUTPUT_W2 = '''    for i in range(4):
 
 def law_parts(spec: str) -> tuple[Any, Any]:
     """(step, allocation) kernels of a registered law, for the generated modules."""
-    from quadlaws.registry import get_law
-
     law = get_law(spec)
     return law.step, law.allocate or no_allocation
 
@@ -140,8 +141,6 @@ def _files_of(obj: object) -> list[Path]:
 
 @functools.cache
 def _framework_hash() -> str:
-    from quadrotor import jit
-
     return jit._source_hash()
 
 
@@ -201,7 +200,6 @@ def compile_law_parts(law: Any) -> None:
     Inlined kernels (the built-ins') need nothing: they become part of the loop."""
     if not JIT_ENABLED:
         return
-    from quadlaws.law import step_signature
 
     for fn, documented in ((law.step, step_signature), (law.allocate, no_allocation)):
         if fn is not None and hasattr(fn, "compile") and fn.targetoptions.get("inline", "never") == "never":
@@ -211,8 +209,7 @@ def compile_law_parts(law: Any) -> None:
 def _numba_arguments(documented: Any) -> tuple[Any, ...]:
     """numba's argument types for a call of the form ``documented`` annotates (floats, and the contiguous 1-D float
     arrays and their slices the framework passes), so that the signature has one home."""
-    from numba import types
-
+    types = numba_types()
     hints = typing.get_type_hints(getattr(documented, "py_func", documented))
     hints.pop("return", None)
     kinds = {float: types.float64, np.ndarray: types.float64[::1]}
@@ -222,8 +219,6 @@ def _numba_arguments(documented: Any) -> tuple[Any, ...]:
 @functools.cache
 def control_kernel(spec: str) -> Any:
     """The compiled control period of a compiled law, one per law (and per process, from the disk cache)."""
-    from quadlaws.registry import get_law
-
     law = get_law(spec)
     if law.step is None:
         raise ValueError(f"law {spec!r} has no compiled step")

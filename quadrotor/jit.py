@@ -56,14 +56,22 @@ if _WANT_JIT:
     _use_versioned_cache()
 
 try:  # pragma: no cover - depends on the environment
-    if not _WANT_JIT:
-        raise ImportError
-    import numba as _numba
-
-    JIT_ENABLED = True
+    import numba as _numba_module
 except ImportError:  # pragma: no cover
-    _numba = None
-    JIT_ENABLED = False
+    _numba_module = None
+_numba = _numba_module if _WANT_JIT else None
+JIT_ENABLED = _numba is not None
+
+
+def thread_count() -> int:
+    """numba's thread count (every core, or NUMBA_NUM_THREADS), with or without QUADFTC_JIT; 1 without numba."""
+    return int(_numba_module.get_num_threads()) if _numba_module is not None else 1
+
+
+def numba_types() -> Any:
+    """numba's type module, for a signature compiled ahead of a call (only where JIT_ENABLED)."""
+    assert _numba is not None
+    return _numba.types
 
 
 def kernel(fn: F) -> F:

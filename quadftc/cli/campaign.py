@@ -12,6 +12,8 @@ from pathlib import Path
 from types import FrameType
 
 from quadftc.lab.campaign.engines import ENGINES
+from quadftc.lab.campaign.spec import Spec, SpecError, check_scenarios, flight_table, load_spec
+from quadftc.lab.campaign.tasks import make_tasks
 
 DESCRIPTION = ("Fly a fault campaign: every combination of the spec's laws and axes (any simulate flag by its long "
                "name; grids, lists, seeds and uniform draws), chunks of the batched model on every core (--engine "
@@ -55,7 +57,6 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"--chunk {args.chunk}: allowed a whole number >= 1")
     if args.engine == "dask" and not args.scheduler:
         return _fail("--engine dask needs --scheduler tcp://HOST:PORT")
-    from quadftc.lab.campaign.spec import SpecError, check_scenarios, load_spec
 
     path = Path(args.spec)
     try:
@@ -66,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("flights") / "campaigns" / path.stem
     if args.dry_run:
         return _dry_run(spec, out)
-    from quadftc.lab.campaign.run import run_campaign
+    from quadftc.lab.campaign.run import run_campaign  # optional: pyarrow (checked above)
 
     def stop(signum: int, _frame: FrameType | None) -> None:
         raise StoppedBySignal(signum)
@@ -94,9 +95,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _dry_run(spec: object, out: Path) -> int:
-    from quadftc.lab.campaign.run import calibrate, vehicle_steps
-    from quadftc.lab.campaign.spec import Spec, flight_table
-    from quadftc.lab.campaign.tasks import make_tasks
+    from quadftc.lab.campaign.run import calibrate, vehicle_steps  # optional: pyarrow (checked above)
 
     assert isinstance(spec, Spec)
     cols = flight_table(spec)
@@ -122,8 +121,7 @@ def _report(args: argparse.Namespace) -> int:
     out = Path(args.dir)
     if not (out / "results.parquet").is_file():
         return _fail(f"{out}: no results.parquet (a campaign not finished yet, or not a campaign directory)")
-    from quadftc.lab.campaign.run import report
-    from quadftc.lab.campaign.spec import SpecError
+    from quadftc.lab.campaign.run import report  # optional: pyarrow (checked above)
 
     try:
         paths = report(out)

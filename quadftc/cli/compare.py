@@ -11,8 +11,12 @@ from pathlib import Path
 from typing import Any
 
 from quadftc.cli.fly import add_fly_arguments, fly_options, signal_exit, stop_on_signals
+from quadftc.ground.flight_runner import EXIT_NOT_FLOWN, fly
+from quadftc.ground.gcs import Interrupted
 from quadftc.lab.plotting import plots_module
 from quadftc.lab.scenario import ScenarioError, add_scenario_arguments, controllers_from_arg, scenario_from_args
+from quadftc.lab.simulate import simulate
+from quadftc.lab.verdict import new_accumulator, verdict_fields, verdict_line
 from quadlaws.registry import label
 from quadrotor.jit import announce_first_compile
 
@@ -36,8 +40,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def verdict_keys() -> tuple[str, ...]:
-    from quadftc.lab.verdict import new_accumulator, verdict_fields
-
     return tuple(verdict_fields(new_accumulator(), 1.0))
 
 
@@ -93,9 +95,6 @@ def table_lines(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadftc.ground.flight_runner import EXIT_NOT_FLOWN, fly
-    from quadftc.lab.verdict import verdict_line
-
     try:
         laws = controllers_from_arg(args.controller)
         scenarios = [scenario_from_args(args, law) for law in laws]
@@ -107,7 +106,6 @@ def run(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         print(f"quadftc compare: {exc}", file=sys.stderr)
         return 2
-    from quadftc.ground.gcs import Interrupted
 
     announce_first_compile()
     t0 = time.monotonic()
@@ -123,8 +121,6 @@ def run(args: argparse.Namespace) -> int:
     for sc, oc in zip(scenarios, outcomes, strict=True):
         check = "not checked"
         if oc.summary is not None and "rms_position_error_m" in oc.summary and not args.no_check:
-            from quadftc.lab.simulate import simulate
-
             diff = same_verdict(simulate(sc).summary, oc.summary)
             check = "yes (bit for bit)" if not diff else "NO: " + ", ".join(diff)
         rows.append(metrics_row(sc.controller.law, oc.code, oc.reason, oc.summary, check))

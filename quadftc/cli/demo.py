@@ -21,6 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from quadftc.cli import compare
+from quadftc.lab.fault_effect import fault_effect
+from quadftc.lab.flight_data import FlightData
 
 DESCRIPTION = (
     "The main job: three CISMC-vs-PID comparisons through the real stack (sitl_plant + companion, lockstep), "
@@ -93,9 +95,6 @@ def _compare_args(case: Case, out: Path, args: argparse.Namespace) -> argparse.N
 
 
 def _flight_row(case: Case, law: str, row: dict[str, Any], flight_dir: Path) -> dict[str, Any]:
-    from quadftc.lab.fault_effect import fault_effect
-    from quadftc.lab.flight_data import FlightData
-
     verdict = row["verdict"]
     got = "completed" if verdict == "completed" else "not flown" if verdict == "NOT FLOWN" else "crashed"
     effect = None

@@ -11,7 +11,11 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from mavframe import signing_key
+from quadftc.ground.flight_runner import EXIT_NOT_FLOWN, FlyOptions, fly
+from quadftc.ground.gcs import STOP_SIGNAL, Interrupted
 from quadftc.lab.scenario import ScenarioError, add_scenario_arguments, scenario_from_args
+from quadftc.lab.verdict import verdict_line
 from quadlaws.registry import label
 from quadrotor.jit import announce_first_compile
 
@@ -87,8 +91,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def stop_on_signals() -> Iterator[None]:
     """SIGINT and SIGTERM end the flight at its next wait (``quadftc.ground.gcs.Interrupted``), which then disarms and
     stops the children in its ``finally`` blocks. A second signal of either kind raises at once."""
-    from quadftc.ground.gcs import STOP_SIGNAL
-
     def _flag(signum: int, _frame: Any) -> None:
         if STOP_SIGNAL:
             raise KeyboardInterrupt
@@ -115,7 +117,6 @@ def signal_exit(signum: int, what: str) -> int:
 
 
 def fly_options(args: argparse.Namespace, out: Path, label: str = "fly"):  # -> FlyOptions
-    from quadftc.ground.flight_runner import FlyOptions
 
     for name in ("heartbeat_timeout", "wall_timeout"):
         v = getattr(args, name)
@@ -130,7 +131,6 @@ def fly_options(args: argparse.Namespace, out: Path, label: str = "fly"):  # -> 
             raise ScenarioError("--signing-key signs the link between the plant and companion fly starts; with "
                                 "--connect give it to those daemons (sitl_plant --companion-signing-key, companion "
                                 "--signing-key)")
-        from mavframe import signing_key
 
         try:
             signing_key(args.signing_key)
@@ -167,9 +167,6 @@ def fly_options(args: argparse.Namespace, out: Path, label: str = "fly"):  # -> 
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadftc.ground.flight_runner import EXIT_NOT_FLOWN, fly
-    from quadftc.lab.verdict import verdict_line
-
     try:
         sc = scenario_from_args(args)
         out = Path(args.out) if args.out else Path("flights") / f"stack-{label(sc.controller.law)}-g{sc.fault.gamma:g}"
@@ -177,7 +174,6 @@ def run(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         print(f"quadftc fly: {exc}", file=sys.stderr)
         return 2
-    from quadftc.ground.gcs import Interrupted
 
     announce_first_compile()
     try:

@@ -7,6 +7,9 @@ import json
 import sys
 from typing import Any
 
+from quadlaws.law import gains_schema
+from quadlaws.registry import get_law, law_names
+
 DESCRIPTION = ("List the control laws registered under the entry-point group quadftc.laws (quadftc's own and any "
                "installed package's), with their source, kind (compiled kernel or plain Python class), output (the "
                "virtual control u through the saturation filter and mixer, or motor w^2), state size and gains "
@@ -21,9 +24,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def describe(name: str) -> dict[str, Any]:
-    from quadlaws.law import gains_schema
-    from quadlaws.registry import get_law
-
     law = get_law(name)
     return {"name": law.name, "source": law.source, "kind": "compiled" if law.compiled else "python",
             "output": law.output, "state_size": law.n_state, "summary": law.summary,
@@ -34,8 +34,6 @@ def describe(name: str) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadlaws.registry import law_names
-
     rows = []
     if args.controller:
         try:

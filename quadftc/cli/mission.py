@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from quadftc.ground.mission_client import MissionClient, MissionProtocolError
 from quadftc.ground.mission_files import format_of, load_mission, same_items, save_mission
 from quadrotor.geodetic import Home
 
@@ -56,8 +57,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadftc.ground.mission_client import MissionProtocolError  # pymavlink only when this subcommand runs
-
     action = args.mission_action
     handlers = {"upload": _upload, "download": _download, "clear": _clear}
     try:
@@ -72,8 +71,6 @@ def _fail(action: str, reason: str) -> int:
 
 
 def _client(args: argparse.Namespace):
-    from quadftc.ground.mission_client import MissionClient  # pymavlink only when a link is needed
-
     if not args.timeout > 0:
         raise ValueError(f"--timeout {args.timeout} must be > 0 s")
     return MissionClient(args.connect, heartbeat_timeout_s=args.timeout, target_system=args.target_system)

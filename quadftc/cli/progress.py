@@ -7,6 +7,8 @@ from __future__ import annotations
 import sys
 from typing import Any, TextIO
 
+from tqdm import tqdm
+
 LOG_EVERY_S = 5.0  # not a terminal: simulated seconds between lines
 
 
@@ -26,8 +28,6 @@ class Progress:
         w = " ".join(f"{v:.2f}" for v in w2)
         if self.tty:
             if self._bar is None:
-                from tqdm import tqdm
-
                 # the rate tqdm shows is mission seconds per wall second: the speed against real time
                 self._bar = tqdm(total=duration_s, desc=self.label, unit="s", file=self.stream, mininterval=0.2,
                                  dynamic_ncols=True, bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/"

@@ -8,6 +8,7 @@ import json
 import math
 import signal
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 from quadftc.ground.relay import LinkFaults, Relay, RelayConfig, RelayStats
@@ -158,6 +159,4 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _config_dict(cfg: RelayConfig) -> dict:
-    from dataclasses import asdict
-
     return asdict(cfg)

@@ -23,11 +23,15 @@ import numpy as np
 
 from quadftc.cli.progress import Progress
 from quadftc.ground.gcs import GroundStation, GroundStationError, mavlink, result_text, state_text
+from quadftc.ground.mission_client import MissionClient, MissionProtocolError, ProtocolTimeouts
 from quadftc.ground.processes import Children
 from quadftc.ground.stack_args import companion_args, free_udp_port, plant_args
+from quadftc.ground.stack_records import load_stack_flight
 from quadftc.lab.flight_data import FlightData
+from quadftc.lab.flight_dir import write_flight_dir
 from quadftc.lab.plotting import plots_module
 from quadftc.lab.scenario import Scenario
+from quadftc.lab.simulate import build_summary
 from quadlaws.reference import mode_code, reference_at
 from quadrotor.mission import MissionItem
 
@@ -170,8 +174,6 @@ class FlightRunner:
                                                         *o.companion_mqtt_flags])
 
     def _fly(self, items: list[MissionItem]) -> None:
-        from quadftc.ground.mission_client import MissionClient, MissionProtocolError, ProtocolTimeouts
-
         gcs = self.gcs
         assert gcs is not None
         v = gcs.view
@@ -318,10 +320,6 @@ class FlightRunner:
         return self.out / "plant.csv", self.out / "companion.csv"
 
     def _judge(self) -> FlyOutcome:
-        from quadftc.ground.stack_records import load_stack_flight
-        from quadftc.lab.flight_dir import write_flight_dir
-        from quadftc.lab.simulate import build_summary
-
         plant_csv, comp_csv = self._records()
         wall = (self.wall_end or 0.0) - (self.wall_start or 0.0)
         if plant_csv is None or comp_csv is None or not plant_csv.exists() or not comp_csv.exists():

@@ -15,10 +15,12 @@ from typing import Any
 import numpy as np
 
 from quadftc.lab.scenario import Scenario
+from quadftc.lab.simulate import fly
 from quadftc.lab.verdict import N_ACC, new_accumulator
 from quadlaws.controller import Controller
 from quadlaws.law_kernels import compile_law_parts, control_kernel, generated_module, sources_hash
 from quadlaws.reference import mode_code
+from quadlaws.registry import get_law
 from quadrotor.fault import fault_vector
 from quadrotor.mixer import mixer_matrix
 from quadrotor.model import model_params
@@ -145,8 +147,6 @@ def fly_batch(faults, n_steps, period_us, n_sub, p, mix, w2_max, crit, times, po
 @cache
 def batch_kernel(spec: str) -> Any:
     """The compiled batch loop of a compiled law (one per law, loaded from numba's disk cache when it can be)."""
-    from quadlaws.registry import get_law
-
     law = get_law(spec)
     control_kernel(spec)
     compile_law_parts(law)
@@ -185,7 +185,6 @@ def run_scenarios(scenarios: list[Scenario], chunk: int = 32, progress: Callable
     acc = np.array([new_accumulator() for _ in scenarios]).reshape(n, N_ACC)
     inf = np.zeros((n, law.n_state))
     if law.step is None:  # a plain Python law: one vehicle at a time, through simulate's loop
-        from quadftc.lab.simulate import fly
 
         for i, sc in enumerate(scenarios):
             flight = fly(sc, record=False)

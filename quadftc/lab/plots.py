@@ -11,6 +11,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.lines import Line2D
 
 from quadftc.lab.fault_effect import fault_effect
 from quadftc.lab.flight_data import FlightData
@@ -43,8 +44,6 @@ def _fault_line(ax: Any, summary: dict[str, Any]) -> None:
 
 def _marker_legend(ax: Any, summary: dict[str, Any], **where: Any) -> None:
     """Legend entries for the markers of :func:`_fault_line`, saying when the onset coincides with a corner."""
-    from matplotlib.lines import Line2D
-
     handles = [Line2D([], [], color="0.65", ls="--", lw=0.7, label="Table 3 point time (corner)")]
     f = summary["fault"]
     if f["kind"] != "none":

@@ -15,7 +15,7 @@ _told = False
 
 def matplotlib_missing() -> bool:
     try:
-        import matplotlib  # noqa: F401
+        import matplotlib  # noqa: F401 - optional: the plot extra
     except ModuleNotFoundError:
         return True
     return False
@@ -29,6 +29,6 @@ def plots_module() -> ModuleType | None:
             print(f"plots skipped: matplotlib is not installed; {INSTALL_HINT}", file=sys.stderr)
             _told = True
         return None
-    from quadftc.lab import plots
+    from quadftc.lab import plots  # optional: matplotlib, checked above
 
     return plots

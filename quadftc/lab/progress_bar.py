@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from tqdm import tqdm
+
 
 class CountBar:
     """A ``progress(done, total)`` callback (the batch's), drawn by tqdm."""
@@ -15,8 +17,6 @@ class CountBar:
         self._bar: Any = None
 
     def __call__(self, done: int, total: int) -> None:
-        from tqdm import tqdm
-
         if self._bar is None:
             self._bar = tqdm(total=total, initial=self.initial, desc=self.label, unit=self.unit, smoothing=0.1,
                              disable=self.disable, dynamic_ncols=True)

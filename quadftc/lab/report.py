@@ -15,10 +15,11 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from quadftc.lab.robustness import plot_robustness, robustness, robustness_markdown
 from quadftc.lab.scenario import Scenario
 from quadftc.lab.simulate import simulate
 from quadftc.lab.sweep import gamma_grid, sweep
-from quadlaws.registry import label
+from quadlaws.registry import label, law_names
 from quadrotor.fault import Fault
 
 PAPER_GAMMA = 0.15
@@ -30,8 +31,6 @@ AFTC_LAWS = ["cismc", "pid", "aftc"]
 
 def beyond_laws() -> list[str]:
     """The laws of the section beyond the paper: quadftc's three, then every other registered law (docs/laws.md)."""
-    from quadlaws.registry import law_names
-
     return [*AFTC_LAWS, *(n for n in law_names() if n not in AFTC_LAWS)]
 
 
@@ -74,7 +73,7 @@ def _yaw(s: dict[str, Any]) -> str:
 
 def run_report(out: Path, readings: list[Reading], base: Scenario, resolution: float = 0.005,
                log: Any = sys.stderr, robustness_seeds: int = 3, laws: list[str] | None = None) -> Path:
-    from quadftc.lab.plots import plot_comparison, plot_survival  # the report's figures are its content
+    from quadftc.lab.plots import plot_comparison, plot_survival  # optional: matplotlib (the figures)
 
     out.mkdir(parents=True, exist_ok=True)
     fig_dir = out / "figures"
@@ -112,8 +111,6 @@ def run_report(out: Path, readings: list[Reading], base: Scenario, resolution: f
         aftc_rows.append((name, sw, af, sc.fault.onset_s))
     extra: list[str] = []
     if robustness_seeds > 0:
-        from quadftc.lab.robustness import plot_robustness, robustness, robustness_markdown
-
         print(f"[robustness] turbulence, mass mismatch, state noise x {names}, {robustness_seeds} seeds "
               f"({time.perf_counter() - t0:.0f} s)", file=log, flush=True)
         res = robustness(base, laws, robustness_seeds)

@@ -75,7 +75,7 @@ def robustness(base: Scenario, laws: list[str], seeds: int = 3) -> dict[str, Any
 def plot_robustness(res: dict[str, Any], fig_dir: Path) -> list[str]:
     """One figure per axis (RMS error and survival against the values, per law, with and without the fault);
     returns the file names."""
-    from quadftc.lab.plots import COLORS, _save, plt
+    from quadftc.lab.plots import COLORS, _save, plt  # optional: matplotlib (the figures)
 
     names = []
     for axis in AXES:

@@ -14,10 +14,13 @@ from typing import Any
 
 from quadftc import __version__
 from quadftc.ground.mission_files import load_mission
+from quadlaws.aftc import load_aftc_config
 from quadlaws.controller import ControllerConfig
 from quadlaws.gains import pid_presets
+from quadlaws.law import LawContext, gains_as_dict
 from quadlaws.reference import REFERENCE_MODES
 from quadlaws.registry import canonical, get_law, law_names
+from quadlaws.saturation import ActuatorLimits
 from quadrotor.airframe import Airframe, load_airframe, preset_names
 from quadrotor.cli_parser import naming_flag
 from quadrotor.crash import CrashCriteria
@@ -104,9 +107,6 @@ class Scenario:
 
     def settings(self) -> dict[str, Any]:
         """Every resolved parameter, for summary.json."""
-        from quadlaws.law import LawContext, gains_as_dict
-        from quadlaws.saturation import ActuatorLimits
-
         af = self.load_airframe()
         sched = self.schedule()
         law = self.controller.law_spec
@@ -228,7 +228,6 @@ def scenario_from_args(args: argparse.Namespace, law: str | None = None) -> Scen
                                 yaw_for_inversion=args.yaw_inversion, filter_tau=args.filter_tau,
                                 gains=gains_for(getattr(args, "gains", None), law),
                                 aftc=getattr(args, "aftc_config", None))
-        from quadlaws.aftc import load_aftc_config
 
         if ctrl.aftc:  # --aftc-config is read by aftc only, but a bad file is refused whatever the law
             load_aftc_config(ctrl.aftc)
@@ -241,7 +240,6 @@ def scenario_from_args(args: argparse.Namespace, law: str | None = None) -> Scen
         fault_vector(sc.faults)
         sc.load_airframe()
         sc.world.vector(sc.timing.period_us, sc.timing.substeps, sc.plant_airframe().w2_max)
-        from quadlaws.law import LawContext
 
         ctrl.law_spec.read_gains(ctrl.gains, LawContext(sc.load_airframe(), ctrl, sc.timing.dt))  # errors now
         sc.schedule()

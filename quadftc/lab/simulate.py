@@ -9,10 +9,12 @@ from typing import Any
 
 import numpy as np
 
+from quadftc import __version__
 from quadftc.lab.flight_data import FlightData
 from quadftc.lab.scenario import Scenario
 from quadftc.lab.verdict import A_CRASH, new_accumulator, verdict_end, verdict_fields, verdict_row
 from quadlaws.controller import O_PHID, O_REF, O_UCMD, O_USAT, O_W2, Controller
+from quadlaws.saturation import ActuatorLimits
 from quadrotor.esc import esc_sample_into
 from quadrotor.physics import Vehicle
 from quadrotor.wire import measure, measure_standard_into, motor_command_scaled_into
@@ -25,8 +27,6 @@ class FlightResult:
 
 
 def build_summary(scenario: Scenario, acc: np.ndarray, extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    from quadftc import __version__
-
     summary: dict[str, Any] = {
         "controller": scenario.controller.law,
         "fault": scenario.fault.as_dict(),
@@ -42,8 +42,6 @@ def build_summary(scenario: Scenario, acc: np.ndarray, extra: dict[str, Any] | N
 
 def judge(scenario: Scenario, data: FlightData) -> np.ndarray:
     """Replay a recorded flight through the verdict accumulator (used for flights through the stack)."""
-    from quadlaws.saturation import ActuatorLimits
-
     af = scenario.load_airframe()
     lim = ActuatorLimits.paper(af, scenario.controller.filter_tau).vector()
     crit = scenario.criteria.vector()

@@ -11,6 +11,8 @@ from quadftc.lab.batch import run_batch
 from quadftc.lab.progress_bar import CountBar
 from quadftc.lab.scenario import Scenario
 from quadftc.lab.verdict import verdict_fields
+from quadlaws.controller import Controller
+from quadlaws.registry import label
 
 
 def gamma_grid(lo: float, hi: float, resolution: float) -> np.ndarray:
@@ -25,9 +27,6 @@ def gamma_grid(lo: float, hi: float, resolution: float) -> np.ndarray:
 def sweep(scenario: Scenario, laws: list[str], gammas: np.ndarray, show_progress: bool = True,
           gains: dict[str, str | None] | None = None) -> dict[str, Any]:
     """Survival against gamma for each law (``gains``: a gains file per law, else each law's own)."""
-    from quadlaws.controller import Controller
-    from quadlaws.registry import label
-
     results: dict[str, Any] = {}
     for law in laws:
         sc = scenario.with_controller(law, (gains or {}).get(law)).with_gamma(0.0)

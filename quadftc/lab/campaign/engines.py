@@ -14,7 +14,10 @@ from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
+from quadftc.lab.campaign.fingerprint import code_fingerprint
+from quadftc.lab.campaign.pool import run_pool
 from quadftc.lab.campaign.tasks import Task, run_task
+from quadrotor.jit import thread_count
 
 ENGINES = ("local", "dask")
 OnResult = Callable[[Task, dict[str, list[Any]]], None]
@@ -22,19 +25,12 @@ OnResult = Callable[[Task, dict[str, list[Any]]], None]
 
 def local_workers() -> int:
     """The local engine's worker count: the kernel's thread count (every core, or NUMBA_NUM_THREADS)."""
-    try:
-        import numba
-
-        return int(numba.get_num_threads())
-    except ImportError:  # pragma: no cover
-        return 1
+    return thread_count()
 
 
 def run_local(tasks: list[Task], on_result: OnResult, workers: int | None = None) -> None:
     workers = local_workers() if workers is None else workers
     if workers > 1 and len(tasks) > 1:
-        from quadftc.lab.campaign.pool import run_pool
-
         run_pool(tasks, on_result, workers)
         return
     for task in tasks:
@@ -43,7 +39,7 @@ def run_local(tasks: list[Task], on_result: OnResult, workers: int | None = None
 
 def run_dask(tasks: list[Task], on_result: OnResult, scheduler: str, name: str) -> None:
     try:
-        from distributed import Client, as_completed
+        from distributed import Client, as_completed  # optional: the campaign extra
     except ImportError:
         raise RuntimeError("--engine dask needs dask distributed: pip install 'quadftc[campaign]'") from None
     try:
@@ -53,7 +49,6 @@ def run_dask(tasks: list[Task], on_result: OnResult, scheduler: str, name: str) 
     futures: dict[Any, Task] = {}
     try:
         _check_workers(client, scheduler)
-        from quadftc.lab.campaign.fingerprint import code_fingerprint
 
         mine = code_fingerprint()
         for task in tasks:
@@ -71,8 +66,6 @@ def run_dask(tasks: list[Task], on_result: OnResult, scheduler: str, name: str) 
 
 def _check_workers(client: Any, scheduler: str) -> None:
     """Refuse workers that run another quadftc: their rows would differ from this one's (or their tasks fail)."""
-    from quadftc.lab.campaign.fingerprint import code_fingerprint
-
     mine = code_fingerprint()
     # A worker without this function (an older quadftc) answers with its exception: another quadftc too.
     theirs = {addr: fp if isinstance(fp, str) else f"none: {fp!r}"[:80]

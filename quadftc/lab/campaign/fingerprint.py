@@ -9,6 +9,8 @@ import hashlib
 import importlib
 from pathlib import Path
 
+from quadrotor.resources import configs_dir, missions_dir
+
 PACKAGES = ("quadrotor", "quadlaws", "companion", "quadftc")
 
 
@@ -18,8 +20,6 @@ def _files(root: Path, pattern: str) -> list[Path]:
 
 @functools.cache
 def code_fingerprint() -> str:
-    from quadrotor.resources import configs_dir, missions_dir
-
     h = hashlib.sha256()
     roots = [(name, Path(str(importlib.import_module(name).__file__)).resolve().parent, "*.py") for name in PACKAGES]
     roots += [("configs", configs_dir(), "*"), ("missions", missions_dir(), "*")]

@@ -13,6 +13,7 @@ import pyarrow.parquet as pq
 from quadftc.lab.campaign.engines import run_dask, run_local
 from quadftc.lab.campaign.results import RESULTS, Store
 from quadftc.lab.campaign.spec import Spec, flight_flags, flight_table
+from quadftc.lab.campaign.summary import write_summary
 from quadftc.lab.campaign.tasks import GAMMA_FLAG, Task, make_tasks, run_task, task_scenarios
 from quadftc.lab.progress_bar import CountBar
 
@@ -58,8 +59,7 @@ def run_campaign(spec: Spec, spec_text: str, out: Path, engine: str = "local", s
 
 def report(out: Path) -> list[Path]:
     """summary.json, summary.md and the figures, from results.parquet alone."""
-    from quadftc.lab.campaign.plots import plot_heatmaps, plot_survival_curves
-    from quadftc.lab.campaign.summary import write_summary
+    from quadftc.lab.campaign.plots import plot_heatmaps, plot_survival_curves  # optional: matplotlib
 
     table = pq.read_table(Path(out) / RESULTS)
     doc = write_summary(table, Path(out))

@@ -28,7 +28,7 @@ import numpy as np
 import yaml
 
 from quadftc.lab.scenario import Scenario, ScenarioError, add_scenario_arguments, scenario_from_args
-from quadlaws.registry import get_law, is_policy_spec
+from quadlaws.registry import get_law, is_policy_spec, law_names
 
 TOP_KEYS = ("base", "laws", "axes", "seed", "samples")
 ALIASES = {"motor": "fault_motor", "law": "controller"}
@@ -290,8 +290,6 @@ def _policy_law(where: str, law: Any) -> Any:
 
 def _known_laws() -> tuple[str, ...]:
     """The registered laws (entry-point group quadftc.laws): a law installed as a plug-in is a campaign's law."""
-    from quadlaws.registry import law_names
-
     return tuple(law_names())
 
 

@@ -13,8 +13,13 @@ from typing import Any
 
 import numpy as np
 
+from quadftc.lab.batch import run_scenarios, same_batch
+from quadftc.lab.campaign.fingerprint import code_fingerprint
 from quadftc.lab.campaign.spec import Spec, build_scenario, flight_flags, sampled_values
 from quadftc.lab.scenario import Scenario
+from quadftc.lab.verdict import verdict_fields
+from quadlaws.controller import Controller
+from quadrotor.jit import thread_count
 
 GAMMA_FLAG = "gamma"  # set on a chunk's shared scenario by Scenario.with_gamma, vehicle by vehicle
 
@@ -41,8 +46,6 @@ class Task:
 def vehicle_axes(spec: Spec, cols: dict[str, list[Any]]) -> set[str]:
     """The axes (by flag) whose values change only what a batch varies per vehicle, found by building the first
     flight's scenario with each of the axis's values (grid axes) or a few of its draws (sampled axes)."""
-    from quadftc.lab.batch import same_batch
-
     law = cols["law"][0]
     first = flight_flags(spec, cols, 0)
     base = build_scenario(law, first)
@@ -117,21 +120,12 @@ def _interleave(n: int, threads: int) -> np.ndarray:
 
 
 def _threads() -> int:
-    try:
-        import numba
-
-        return int(numba.get_num_threads())
-    except ImportError:  # pragma: no cover
-        return 1
+    return thread_count()
 
 
 def _fly(scenarios: list[Scenario]) -> tuple[list[dict[str, Any]], list[dict[str, Any] | None]]:
     """The verdict (simulate's summary fields) of each vehicle, and the law's own findings where it reports
     them (aftc: fault detection and mode)."""
-    from quadftc.lab.batch import run_scenarios
-    from quadftc.lab.verdict import verdict_fields
-    from quadlaws.controller import Controller
-
     sc = scenarios[0]
     law = sc.controller.law_spec
     order = _interleave(len(scenarios), _threads())
@@ -150,12 +144,9 @@ def _fly(scenarios: list[Scenario]) -> tuple[list[dict[str, Any]], list[dict[str
 
 def run_task(task: Task) -> dict[str, list[Any]]:
     """Fly a task's vehicles in one batch; the verdict columns (and flight_id) of each, in the task's order."""
-    if task.fingerprint is not None:
-        from quadftc.lab.campaign.fingerprint import code_fingerprint
-
-        if task.fingerprint != code_fingerprint():
-            raise RuntimeError(f"this worker runs another quadftc (code fingerprint {code_fingerprint()}, the "
-                               f"campaign's {task.fingerprint}): its rows would differ; give it the campaign's quadftc")
+    if task.fingerprint is not None and task.fingerprint != code_fingerprint():
+        raise RuntimeError(f"this worker runs another quadftc (code fingerprint {code_fingerprint()}, the "
+                           f"campaign's {task.fingerprint}): its rows would differ; give it the campaign's quadftc")
     verdicts, reports = _fly(task_scenarios(task))
     out: dict[str, list[Any]] = {"flight_id": list(task.flight_ids), **{c: [] for c, _ in VERDICT_COLUMNS}}
     for v, det in zip(verdicts, reports, strict=True):
