@@ -9,6 +9,7 @@ dataclass of its ``gains`` attribute, if any).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib.util
@@ -131,6 +132,20 @@ def get_law(name: str) -> Law:
     if law.name != name:
         raise LawError(f"law registered as {name!r} ({ep.value}) calls itself {law.name!r}")
     return law
+
+
+def display_name(name: str) -> str:
+    """A law's name for a person: a registered law's upper-cased, as the paper writes CISMC and PID; a file law's
+    as it was given (``my_law.py:LAW``: a path below the working directory relative to it, as typed; any other
+    absolute)."""
+    if not is_file_spec(name):
+        return name.upper()
+    path, _, obj = name.rpartition(":")
+    p = Path(path).expanduser()
+    if p.is_absolute():
+        with contextlib.suppress(ValueError):
+            p = p.relative_to(Path.cwd())
+    return f"{p}:{obj}"
 
 
 def label(name: str) -> str:

@@ -17,7 +17,7 @@ from quadftc.lab.plotting import plots_module
 from quadftc.lab.scenario import ScenarioError, add_scenario_arguments, controllers_from_arg, scenario_from_args
 from quadftc.lab.simulate import simulate
 from quadftc.lab.verdict import new_accumulator, verdict_fields, verdict_line
-from quadlaws.registry import label
+from quadlaws.registry import display_name, label
 from quadrotor.jit import announce_first_compile
 
 DESCRIPTION = (
@@ -83,9 +83,9 @@ def table_lines(rows: list[dict[str, Any]]) -> list[str]:
     out = ["| " + " | ".join(HEADER) + " |", "|" + "|".join(" --- " for _ in HEADER) + "|"]
     for r in rows:
         if r["verdict"] == "NOT FLOWN":
-            cells = [r["controller"].upper(), "NOT FLOWN", "-", r["reason"], *["-"] * (len(HEADER) - 4)]
+            cells = [display_name(r["controller"]), "NOT FLOWN", "-", r["reason"], *["-"] * (len(HEADER) - 4)]
         else:
-            cells = [r["controller"].upper(), r["verdict"], _opt(r["crash_time_s"]), r["crash_reason"] or "-",
+            cells = [display_name(r["controller"]), r["verdict"], _opt(r["crash_time_s"]), r["crash_reason"] or "-",
                      _opt(r["yaw_lost_s"]), _opt(r["rms_error_m"]), _opt(r["max_error_m"]),
                      _opt(r["final_error_m"]), _opt(r["max_tilt_deg"], "{:.1f}"),
                      "/".join(_pct(v) for v in r["motor_saturation_fraction"]), _opt(r["wall_time_s"], "{:.1f}"),
@@ -127,21 +127,22 @@ def run(args: argparse.Namespace) -> int:
         if oc.summary is not None and "rms_position_error_m" in oc.summary:
             print(verdict_line(oc.summary))
         else:
-            print(f"{sc.controller.law.upper()}: could not fly: {oc.reason}")
+            print(f"{display_name(sc.controller.law)}: could not fly: {oc.reason}")
     flown = [(oc.data, oc.summary) for oc in outcomes if oc.data is not None and oc.summary is not None]
     plots = plots_module() if flown and not args.no_plots else None
     if plots is not None:
         f = sc0.fault
         what = f"motor {f.motor} {f.kind}, gamma = {f.gamma:g} from t = {f.onset_s:g} s" if f.active_kind != "none" \
             else "no fault"
-        plots.plot_comparison(flown, out / "compare.png", f"{' vs '.join(x.upper() for x in laws)} through the stack: "
+        names = " vs ".join(display_name(x) for x in laws)
+        plots.plot_comparison(flown, out / "compare.png", f"{names} through the stack: "
                               f"{what}\nairframe {sc0.airframe}, reference {sc0.controller.reference}")
     lines = table_lines(rows)
     print("\n".join(lines))
-    md = [f"# {' vs '.join(x.upper() for x in laws)} through the stack", "",
+    md = [f"# {' vs '.join(display_name(x) for x in laws)} through the stack", "",
           f"Scenario: {_scenario_words(sc0)}. Flown {'in real time' if args.realtime else 'in lockstep'}; "
           f"total wall time {wall:.1f} s.", "", *lines, ""]
-    md += [f"- {r['controller'].upper()}: {r['reason']}" for r in rows if r.get("reason")]
+    md += [f"- {display_name(r['controller'])}: {r['reason']}" for r in rows if r.get("reason")]
     out.mkdir(parents=True, exist_ok=True)
     (out / "compare.md").write_text("\n".join(md) + "\n")
     report = {"scenario": sc0.settings() | {"fault": sc0.fault.as_dict()}, "controllers": laws, "rows": rows,

@@ -23,6 +23,7 @@ from typing import Any
 from quadftc.cli import compare
 from quadftc.lab.fault_effect import fault_effect
 from quadftc.lab.flight_data import FlightData
+from quadlaws.registry import display_name
 
 DESCRIPTION = (
     "The main job: three CISMC-vs-PID comparisons through the real stack (sitl_plant + companion, lockstep), "
@@ -123,7 +124,7 @@ def table_lines(rows: list[dict[str, Any]]) -> list[str]:
         verdict = r["verdict"] + ("" if r["as_expected"] else " (NOT as expected)")
         bites = "never" if r["fault_bites_at_s"] is None and r["fault_effect"] != "-" else r["fault_bites_at_s"]
         out.append("| " + " | ".join(_cell(v) for v in (
-            r["case"], r["controller"].upper(), r["expected"], verdict, r["crash_time_s"], r["crash_reason"],
+            r["case"], display_name(r["controller"]), r["expected"], verdict, r["crash_time_s"], r["crash_reason"],
             r["yaw_lost_s"], bites, r["rms_error_m"], r["equals_simulate"])) + " |")
     return out
 
@@ -150,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"\n=== verdicts ({wall:.0f} s)\n" + "\n".join(lines))
     for r in rows:
         if r["fault_effect"] != "-":
-            print(f"  {r['case']} {r['controller'].upper()}: {r['fault_effect']}")
+            print(f"  {r['case']} {display_name(r['controller'])}: {r['fault_effect']}")
     md = ["# quadftc demo: the fault, when it bites, and what each law does", "",
           "Every flight through the real stack (`sitl_plant` + `companion` over UDP, lockstep), motor 1 hard-over: "
           "its w^2 capped at (1 - gamma) w2max from the onset on (docs/readings.md, #12). `= simulate`: the same "
@@ -158,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
     for n, case in enumerate(cases, 1):
         md += [f"## {n}. {case.title}", "", case.story, "", f"`quadftc compare {' '.join(case.flags)}`", "",
                f"![{case.name}]({case.name}/compare.png)", ""]
-        md += [f"- {r['controller'].upper()}: {r['fault_effect']}" for r in rows
+        md += [f"- {display_name(r['controller'])}: {r['fault_effect']}" for r in rows
                if r["case"] == case.name and r["fault_effect"] != "-"]
         md.append("")
     out.mkdir(parents=True, exist_ok=True)

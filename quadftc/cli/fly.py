@@ -16,7 +16,7 @@ from quadftc.ground.flight_runner import EXIT_NOT_FLOWN, FlyOptions, fly
 from quadftc.ground.gcs import STOP_SIGNAL, Interrupted
 from quadftc.lab.scenario import ScenarioError, add_scenario_arguments, scenario_from_args
 from quadftc.lab.verdict import verdict_line
-from quadlaws.registry import label
+from quadlaws.registry import display_name, label
 from quadrotor.jit import announce_first_compile
 
 DESCRIPTION = (
@@ -195,7 +195,7 @@ def run(args: argparse.Namespace) -> int:
     elif "rms_position_error_m" in s:
         print(verdict_line(s))
     else:
-        print(f"{s['controller'].upper()}: {'COMPLETED' if s['completed'] else 'NOT COMPLETED'} "
+        print(f"{display_name(s['controller'])}: {'COMPLETED' if s['completed'] else 'NOT COMPLETED'} "
               f"({s['verdict_source']})")
     if outcome.reason:
         print(f"quadftc fly: {outcome.reason}", file=sys.stderr)

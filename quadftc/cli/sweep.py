@@ -17,6 +17,7 @@ from quadftc.lab.scenario import (
     scenario_from_args,
 )
 from quadftc.lab.sweep import gamma_grid, over_values, sweep, with_flag
+from quadlaws.registry import display_name
 from quadrotor.jit import announce_first_compile
 
 DESCRIPTION = ("Sweep the fault size gamma on the batched in-process model (all gammas of the grid at once, the same "
@@ -82,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     for law, r in results.items():
         mono = "" if r["monotonic"] else f" (non-monotonic: completes again up to {r['max_gamma_completed_anywhere']})"
-        print(f"{law.upper():>6}: survives gamma <= {r['max_gamma_ok']}, first crash at gamma = "
+        print(f"{display_name(law):>6}: survives gamma <= {r['max_gamma_ok']}, first crash at gamma = "
               f"{r['first_gamma_crash']}{mono}")
         if args.grid:
             for g, ok, tc, why in zip(r["gammas"], r["completed"], r["crash_time_s"], r["crash_reason"], strict=True):
@@ -115,7 +116,7 @@ def _run_over(args: argparse.Namespace, dest: str, over: list[tuple[str, Any]], 
     for v, res in per.items():
         for law, r in res.items():
             rms = [e for e, ok in zip(r["rms_position_error_m"], r["completed"], strict=True) if ok]
-            print(f"--{flag} {v:>10}  {law.upper():>6}: survives gamma <= {r['max_gamma_ok']}, first crash at "
+            print(f"--{flag} {v:>10}  {display_name(law):>6}: survives gamma <= {r['max_gamma_ok']}, first crash at "
                   f"gamma = {r['first_gamma_crash']}; RMS error {min(rms) if rms else float('nan'):.3f} m at best")
     print(f"written: {out / 'sweep.json'}" + (f", {out / 'over.png'}" if plots is not None else ""))
     return 0

@@ -15,8 +15,9 @@ from matplotlib.lines import Line2D
 
 from quadftc.lab.fault_effect import fault_effect
 from quadftc.lab.flight_data import FlightData
+from quadftc.lab.law_colors import law_colors
+from quadlaws.registry import display_name
 
-COLORS = {"cismc": "tab:blue", "pid": "tab:red", "aftc": "tab:green"}
 FAULT_COLOR = "tab:orange"
 # The smallest span an axis shows: a state that barely moves is drawn flat, not its float noise magnified
 # (psi held to 1e-5 degrees would otherwise fill the panel).
@@ -154,13 +155,14 @@ def plot_comparison(flights: list[tuple[FlightData, dict[str, Any]]], path: Path
     axes = [fig.add_subplot(3, 2, i) for i in (1, 3, 5, 2, 4)]
     ax3 = fig.add_subplot(3, 2, 6)
     effects = []
+    colors = law_colors(s["controller"] for _, s in flights)
     for data, summary in flights:
-        c = COLORS.get(summary["controller"])
-        label = summary["controller"].upper() + (f" (crashed at {summary['crash']['time_s']:.2f} s)"
+        c = colors[summary["controller"]]
+        label = display_name(summary["controller"]) + (f" (crashed at {summary['crash']['time_s']:.2f} s)"
                                                  if summary.get("crash") else "")
         effect = fault_effect(data, summary)
         if effect is not None:
-            effects.append(f"{summary['controller'].upper()}: {effect.words()}")
+            effects.append(f"{display_name(summary['controller'])}: {effect.words()}")
         for ax, i in zip(axes[:3], (6, 8, 10), strict=True):
             ax.plot(data.t, data.x[:, i], color=c, label=label)
         axes[3].plot(data.t, np.degrees(data.x[:, 4]), color=c)
@@ -191,13 +193,14 @@ def plot_comparison(flights: list[tuple[FlightData, dict[str, Any]]], path: Path
 def plot_survival(results: dict[str, dict[str, Any]], path: Path, title: str, hover_bound: float | None) -> None:
     """Survival (1 completed, 0 crashed) and RMS error against gamma for each controller."""
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    colors = law_colors(results)
     for i, (law, r) in enumerate(results.items()):
         g = np.asarray(r["gammas"])
         ok = np.asarray(r["completed"], dtype=float)
-        c = COLORS.get(law)
-        a1.step(g, ok + 0.03 * i, where="mid", color=c, label=law.upper())
+        c = colors[law]
+        a1.step(g, ok + 0.03 * i, where="mid", color=c, label=display_name(law))
         rms = np.asarray(r["rms_position_error_m"], dtype=float)
-        a2.plot(g, np.where(ok > 0, rms, np.nan), "o-", ms=2, color=c, label=law.upper())
+        a2.plot(g, np.where(ok > 0, rms, np.nan), "o-", ms=2, color=c, label=display_name(law))
     for ax in (a1, a2):
         if hover_bound is not None and 0 < hover_bound < 1:
             ax.axvline(hover_bound, color="k", ls=":", lw=1)
@@ -217,16 +220,17 @@ def plot_over(per: dict[str, dict[str, dict[str, Any]]], flag: str, path: Path, 
     xs = np.arange(len(values))
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
     laws = list(next(iter(per.values())))
+    colors = law_colors(laws)
     for i, law in enumerate(laws):
-        c = COLORS.get(law)
+        c = colors[law]
         best = [per[v][law]["max_gamma_ok"] for v in values]
-        a1.plot(xs + 0.05 * i, [np.nan if b is None else b for b in best], "o-", color=c, label=law.upper())
+        a1.plot(xs + 0.05 * i, [np.nan if b is None else b for b in best], "o-", color=c, label=display_name(law))
         rms = []
         for v in values:
             r = per[v][law]
             ok = [e for e, done in zip(r["rms_position_error_m"], r["completed"], strict=True) if done]
             rms.append(min(ok) if ok else np.nan)
-        a2.plot(xs + 0.05 * i, rms, "o-", color=c, label=law.upper())
+        a2.plot(xs + 0.05 * i, rms, "o-", color=c, label=display_name(law))
     for ax in (a1, a2):
         ax.grid(alpha=0.3)
     a1.set_ylabel("largest gamma survived")
@@ -244,5 +248,5 @@ def _title(summary: dict[str, Any], what: str) -> str:
     verdict = "completed" if summary["completed"] else (
         f"crashed at {summary['crash']['time_s']:.2f} s" if summary.get("crash") else "incomplete")
     s = summary["settings"]
-    return (f"{summary['controller'].upper()} {what}: {fault}, {verdict}\n"
+    return (f"{display_name(summary['controller'])} {what}: {fault}, {verdict}\n"
             f"airframe {s['airframe']['name']}, reference {s['controller']['reference']}")

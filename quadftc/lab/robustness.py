@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from quadftc.lab.batch import run_scenarios
+from quadftc.lab.law_colors import law_colors
 from quadftc.lab.scenario import Scenario
 from quadftc.lab.verdict import verdict_fields
 from quadlaws.registry import label
@@ -75,15 +76,16 @@ def robustness(base: Scenario, laws: list[str], seeds: int = 3) -> dict[str, Any
 def plot_robustness(res: dict[str, Any], fig_dir: Path) -> list[str]:
     """One figure per axis (RMS error and survival against the values, per law, with and without the fault);
     returns the file names."""
-    from quadftc.lab.plots import COLORS, _save, plt  # optional: matplotlib (the figures)
+    from quadftc.lab.plots import _save, plt  # optional: matplotlib (the figures)
 
     names = []
     for axis in AXES:
         r = res[axis.flag]
         xs = np.arange(len(r["values"]))
         fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+        colors = law_colors(r["laws"])
         for law, cells in r["laws"].items():
-            c = COLORS.get(law)
+            c = colors[law]
             name = label(law).upper()
             for case, style, said in (("nofault", "o-", "no fault"), ("fault", "s--", f"gamma {ROBUSTNESS_GAMMA}")):
                 rms = [np.nan if x["rms_m"] is None else x["rms_m"] for x in cells[case]]

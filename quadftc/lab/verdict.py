@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from quadlaws.registry import display_name
 from quadrotor.crash import CRASH_POSITION, CRASH_REASONS, physical_crash
 from quadrotor.jit import borrowing_kernel, inline_kernel
 from quadrotor.physics import TAKEOFF_HEIGHT_M
@@ -99,7 +100,7 @@ def verdict_fields(acc: np.ndarray, duration_s: float) -> dict[str, Any]:
 
 
 def verdict_line(summary: dict[str, Any]) -> str:
-    name = summary["controller"].upper()
+    name = display_name(summary["controller"])
     fault = summary["fault"]
     what = (f"motor {fault['motor']} {fault['kind']} gamma={fault['gamma']:g} from t={fault['onset_s']:g} s"
             if fault["kind"] != "none" else "no fault")

@@ -13,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from quadftc.lab.plots import COLORS
+from quadftc.lab.law_colors import law_colors
 
 MAX_HEATMAPS = 3
 
@@ -29,12 +29,13 @@ def plot_survival_curves(doc: dict[str, Any], out: Path) -> list[Path]:
         if len(values) < 3 or not _numeric(values) or (all(isinstance(v, int) for v in values) and len(values) <= 8):
             continue  # a few whole numbers (motors) read better as a heat map than as a curve
         fig, ax = plt.subplots(figsize=(8, 4.5))
+        colors = law_colors(doc.get("laws") or per_law)  # every law of the campaign: the same in each figure
         for law, entries in per_law.items():
             x = np.array([e["value"] for e in entries], dtype=float)
             p = np.array([e["survival"] for e in entries], dtype=float)
             lo = np.array([e["wilson95"][0] for e in entries])
             hi = np.array([e["wilson95"][1] for e in entries])
-            color = COLORS.get(law)
+            color = colors[law]
             n = entries[0]["n"]
             ax.plot(x, p, color=color, lw=1.4, label=f"{law} ({n} flights per point)")
             ax.fill_between(x, lo, hi, color=color, alpha=0.2, lw=0)
