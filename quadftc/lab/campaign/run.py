@@ -16,10 +16,23 @@ from quadftc.lab.campaign.spec import Spec, flight_flags, flight_table
 from quadftc.lab.campaign.summary import write_summary
 from quadftc.lab.campaign.tasks import GAMMA_FLAG, Task, make_tasks, run_task, task_scenarios
 from quadftc.lab.progress_bar import CountBar
+from quadlaws.registry import is_file_spec
+
+
+def refuse_file_laws_on_dask(spec: Spec) -> None:
+    """A law from a file flies with --engine local only: a Dask worker, on another machine, has not got the file
+    (nor, if it had, would the code fingerprint that keeps its rows equal to ours cover it)."""
+    files = [law for law in spec.laws if is_file_spec(law)]
+    if files:
+        raise RuntimeError(f"laws: {', '.join(files)} is a file, which Dask workers cannot import; allowed with "
+                           "--engine dask: registered laws (a package with a quadftc.laws entry point, installed on "
+                           "every worker); or run this spec with --engine local")
 
 
 def run_campaign(spec: Spec, spec_text: str, out: Path, engine: str = "local", scheduler: str | None = None,
                  chunk: int = 256, progress: bool = True) -> Path:
+    if engine == "dask":
+        refuse_file_laws_on_dask(spec)  # before anything is written or sent
     store = Store(out, spec)
     store.open(spec_text)
     cols = flight_table(spec)

@@ -28,7 +28,8 @@ import numpy as np
 import yaml
 
 from quadftc.lab.scenario import Scenario, ScenarioError, add_scenario_arguments, scenario_from_args
-from quadlaws.registry import get_law, is_policy_spec, law_names
+from quadlaws.law import LawError
+from quadlaws.registry import get_law, is_file_spec, is_policy_spec, law_names
 
 TOP_KEYS = ("base", "laws", "axes", "seed", "samples")
 ALIASES = {"motor": "fault_motor", "law": "controller"}
@@ -242,13 +243,18 @@ def parse_spec(doc: Any, laws_known: tuple[str, ...] | None = None) -> Spec:
     laws_doc = doc.get("laws", [law_action.default])
     if isinstance(laws_doc, str):
         laws_doc = [laws_doc]
+    allowed = f"{', '.join(known)} or path/to/file.py:OBJECT or a policy file (path/to/policy.npz)"
     if not isinstance(laws_doc, list) or not laws_doc:
-        raise SpecError(f"laws: {laws_doc!r} is not allowed; allowed: a list of {', '.join(known)}")
+        raise SpecError(f"laws: {laws_doc!r} is not allowed; allowed: a list of {allowed}")
     laws_doc = [_policy_law(f"laws[{i}]", law) for i, law in enumerate(laws_doc)]
     for i, law in enumerate(laws_doc):
-        if law not in known and not is_policy_spec(law):
-            raise SpecError(f"laws[{i}]: {law!r} is not a known law; allowed: {', '.join(known)} or a policy "
-                            "file (path/to/policy.npz)")
+        if isinstance(law, str) and is_file_spec(law):  # as --controller takes it: relative to the working directory
+            try:
+                get_law(law)
+            except LawError as exc:
+                raise SpecError(f"laws[{i}]: {exc}") from None
+        elif law not in known and not is_policy_spec(law):
+            raise SpecError(f"laws[{i}]: {law!r} is not a known law; allowed: {allowed}")
     if len(set(laws_doc)) != len(laws_doc):
         raise SpecError(f"laws: repeated laws {laws_doc!r}; allowed: distinct laws")
     axes_doc = doc.get("axes") or {}
