@@ -197,6 +197,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"{display_name(s['controller'])}: {'COMPLETED' if s['completed'] else 'NOT COMPLETED'} "
               f"({s['verdict_source']})")
+    if s.get("differs_from_simulate"):
+        print(f"note: {s['differs_from_simulate']}", file=sys.stderr if args.json else sys.stdout)
     if outcome.reason:
         print(f"quadftc fly: {outcome.reason}", file=sys.stderr)
     loop = s.get("plant_loop")

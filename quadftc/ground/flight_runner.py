@@ -26,7 +26,7 @@ from quadftc.ground.gcs import GroundStation, GroundStationError, mavlink, resul
 from quadftc.ground.mission_client import MissionClient, MissionProtocolError, ProtocolTimeouts
 from quadftc.ground.processes import Children
 from quadftc.ground.stack_args import companion_args, free_udp_port, plant_args
-from quadftc.ground.stack_records import load_stack_flight
+from quadftc.ground.stack_records import load_stack_flight, start_difference
 from quadftc.lab.flight_data import FlightData
 from quadftc.lab.flight_dir import write_flight_dir
 from quadftc.lab.plotting import plots_module
@@ -371,6 +371,7 @@ class FlightRunner:
             extra["process_exit_codes"] = self.exit_codes
         if self.opts.connect:
             extra["connect"] = self.opts.connect
+            extra["differs_from_simulate"] = start_difference(flight.data)
         summary = build_summary(self.sc, flight.acc, extra)
         write_flight_dir(self.out, flight.data, summary, plots=False)
         self._phase("write_csv_and_summary")

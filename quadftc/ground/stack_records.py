@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadftc.lab.flight_data import FlightData
+from quadftc.lab.flight_data import STATE_COLUMNS, FlightData
 from quadftc.lab.scenario import Scenario
 from quadftc.lab.simulate import judge
 from quadftc.lab.verdict import A_CRASH, A_CRASH_T
@@ -82,6 +82,19 @@ def load_stack_flight(scenario: Scenario, plant_csv: Path, companion_csv: Path) 
         data = data.truncated(keep)
         _end_row(data, keep - 1)
     return StackFlight(data, acc, notes, final, rows)
+
+
+def start_difference(data: FlightData) -> str | None:
+    """Why a flight of a vehicle that was already running is not ``simulate``'s for the same words, as far as its
+    record shows: simulate starts at rest at the origin, and a vehicle that flew before starts where it landed (the
+    mission's points do not move with it). None if the first row is that state exactly."""
+    x0 = data.x[0]
+    if not np.any(x0 != 0.0):
+        return None
+    moved = ", ".join(f"{name} {v:.3g}" for name, v in zip(STATE_COLUMNS, x0, strict=True) if v != 0.0)
+    return (f"the vehicle started at {moved} (m, rad, and per s), not at rest at the origin where simulate starts "
+            "(it had flown before: it starts where it landed), so this flight is not simulate's for the same words; "
+            "a plant started afresh flies simulate's flight")
 
 
 def _last_plant_w2_cmd(plant_csv: Path) -> np.ndarray:
