@@ -198,3 +198,9 @@ def test_imports_inside_functions_only_defer_an_optional_dependency_and_say_so()
             elif "optional" not in lines[line - 1]:
                 wrong.append(f"{where}: say on the line that it defers an optional dependency (# optional: ...)")
     assert not wrong, "\n".join(wrong)
+
+
+def test_no_module_of_the_packages_is_over_450_lines():
+    long = {f"{m.path.relative_to(ROOT)}: {n}" for m in MODULES.values()
+            if (n := len(m.path.read_text().splitlines())) > 450}
+    assert not long, "modules over 450 lines (split them by what they do):\n" + "\n".join(sorted(long))
