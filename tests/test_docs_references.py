@@ -21,10 +21,10 @@ from mavframe.dialect import mavlink, mavutil
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("quadrotor", "mavframe", "quadlaws", "companion", "sitl_plant", "quadftc")
 # Dotted names that are not Python: the entry-point group laws register under
-NOT_CODE = {"quadftc.laws", "quadftc.campaign"}  # and the key of a campaign's Parquet metadata
+NOT_CODE = {"quadftc.laws", "quadftc.campaign", "quadftc.state"}  # a Parquet metadata key, an MCAP schema
 FILE_SUFFIXES = {"csv", "json", "md", "yaml", "pass", "key", "log", "png", "tlog", "txt", "parquet", "plan"}
-# Bare names the docs use that belong to other software: compose's volume, MAVSDK, PX4, the SIM_FAULT_* params' stem
-NOT_OURS = {"quadftc_flights", "mavsdk_server", "goto_location", "mavlink_log", "sim_fault"}
+# Bare names the docs use that belong to other software: compose's volume, MAVSDK, PX4 (topics), the SIM_FAULT_* stem
+NOT_OURS = {"quadftc_flights", "mavsdk_server", "goto_location", "mavlink_log", "sim_fault", "sensor_combined"}
 BARE = re.compile(r"^[A-Za-z_][A-Za-z0-9]*_\w*$")
 DOTTED = re.compile(r"^(?:" + "|".join(PACKAGES) + r")(?:\.[A-Za-z_]\w*)+(?::[A-Za-z_]\w*)?(?:\(\))?$")
 # A relative path with a directory and a file extension, then maybe :name or ::test (no spaces, globs, <placeholders>)

@@ -22,7 +22,7 @@ ALLOWED = {
     "quadftc": {"quadrotor", "mavframe", "quadlaws"},
 }
 # The extras of pyproject.toml: a module may defer these to a function, so that the rest works without them.
-OPTIONAL = {"matplotlib", "pyarrow", "dask", "distributed", "mavsdk"}
+OPTIONAL = {"matplotlib", "pyarrow", "dask", "distributed", "mavsdk", "mcap", "foxglove_schemas_protobuf", "google"}
 
 
 @dataclass

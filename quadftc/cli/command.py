@@ -7,6 +7,9 @@ import asyncio
 import json
 import sys
 
+from mavframe import signing_key
+from quadftc.ground.mqtt_command import Broker, BrokerError, Signer, send_command
+
 DESCRIPTION = (
     "Send one command to a companion over MQTT (quadftc/<system>/cmd, QoS 1) and wait for its answer on "
     "quadftc/<system>/events. COMMAND is the command's JSON object, e.g. '{\"cmd\":\"disarm\",\"force\":true}' "
@@ -32,9 +35,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mavframe import signing_key
-    from quadftc.ground.mqtt_command import Broker, BrokerError, Signer, send_command
-
     def usage(message: str) -> int:
         print(f"quadftc command: {message}", file=sys.stderr)
         return 2

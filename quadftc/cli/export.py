@@ -9,6 +9,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from quadftc.lab.flight_data import FlightData
+from quadftc.lab.mcap_export import write_flight_mcap
+from quadftc.lab.tlog_read import read_tlog
+from quadftc.lab.ulog_export import meta_from_summary, write_flight_ulog
 from quadrotor.cli_paths import PathError, check_output_file
 
 DESCRIPTION = ("Convert a flight directory (quadftc simulate or fly: flight.csv and summary.json, and plant.tlog when "
@@ -25,8 +29,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadftc.lab.flight_data import FlightData
-
     d = Path(args.flight_dir)
     if args.ulog is None and args.mcap is None:
         print("quadftc export: say what to write: --ulog and/or --mcap", file=sys.stderr)
@@ -59,9 +61,6 @@ def run(args: argparse.Namespace) -> int:
 
 def convert(d: Path, data: Any, summary: dict[str, Any], paths: dict[str, Path]) -> None:
     """Write ``paths`` ("ulog", "mcap") from a flight directory's rows, summary and tlog (if any)."""
-    from quadftc.lab.tlog_read import read_tlog
-    from quadftc.lab.ulog_export import meta_from_summary, write_flight_ulog
-
     texts: list[tuple[int, int, str]] = []
     params: list[tuple[str, float, bool]] = []
     t0_us = 0
@@ -74,6 +73,4 @@ def convert(d: Path, data: Any, summary: dict[str, Any], paths: dict[str, Path])
     if "ulog" in paths:
         write_flight_ulog(paths["ulog"], data, meta)
     if "mcap" in paths:
-        from quadftc.lab.mcap_export import write_flight_mcap
-
         write_flight_mcap(paths["mcap"], data, meta)

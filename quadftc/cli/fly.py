@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from mavframe import signing_key
+from quadftc.cli.export import convert
 from quadftc.ground.flight_runner import EXIT_NOT_FLOWN, FlyOptions, fly
 from quadftc.ground.gcs import STOP_SIGNAL, Interrupted
 from quadftc.lab.scenario import ScenarioError, add_scenario_arguments, scenario_from_args
@@ -145,8 +146,6 @@ def fly_options(args: argparse.Namespace, out: Path, label: str = "fly"):  # -> 
             raise ScenarioError("--command-key and --mqtt-allow-unsigned-commands contradict each other: with a "
                                 "command key every command must be signed")
         if args.command_key is not None:
-            from mavframe import signing_key
-
             try:
                 signing_key(args.command_key)
             except ValueError as e:
@@ -187,8 +186,6 @@ def run(args: argparse.Namespace) -> int:
     s = outcome.summary
     assert s is not None
     if args.mcap and outcome.data is not None:
-        from quadftc.cli.export import convert
-
         convert(out, outcome.data, s, {"mcap": out / "flight.mcap"})
     if args.json:
         print(json.dumps(s, indent=2))

@@ -8,8 +8,10 @@ import sys
 from pathlib import Path
 
 from quadftc.lab.flight_dir import write_flight_dir
+from quadftc.lab.mcap_export import write_flight_mcap
 from quadftc.lab.scenario import ScenarioError, add_scenario_arguments, scenario_from_args
 from quadftc.lab.simulate import simulate
+from quadftc.lab.ulog_export import meta_from_summary, write_flight_ulog
 from quadftc.lab.verdict import verdict_line
 from quadlaws.registry import label
 from quadrotor.jit import announce_first_compile
@@ -40,16 +42,10 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("flights") / f"{label(sc.controller.law)}-g{sc.fault.gamma:g}"
     write_flight_dir(out, result.data, result.summary, plots=not args.no_plots)
     if args.ulog or args.mcap:
-        from quadftc.lab.ulog_export import meta_from_summary
-
         meta = meta_from_summary(result.summary)
         if args.ulog:
-            from quadftc.lab.ulog_export import write_flight_ulog
-
             write_flight_ulog(Path(args.ulog), result.data, meta)
         if args.mcap:
-            from quadftc.lab.mcap_export import write_flight_mcap
-
             write_flight_mcap(Path(args.mcap), result.data, meta)
     if args.json:
         print(json.dumps(result.summary, indent=2))

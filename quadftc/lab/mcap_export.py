@@ -51,7 +51,7 @@ CHANNELS = {"/state": STATE_COLUMNS, "/reference": REF_COLUMNS,
 
 
 def _file_descriptor_set(descriptor: Any) -> bytes:
-    from google.protobuf import descriptor_pb2
+    from google.protobuf import descriptor_pb2  # optional: the logs extra
 
     fds = descriptor_pb2.FileDescriptorSet()
     seen: set[str] = set()
@@ -81,11 +81,11 @@ def _quat(phi: float, theta: float, psi: float) -> tuple[float, float, float, fl
 
 
 def write_flight_mcap(path: Path, data: FlightData, meta: FlightMeta) -> Path:
-    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
-    from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
-    from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
-    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
-    from mcap.writer import CompressionType, Writer
+    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform  # optional: the logs extra
+    from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive  # optional: the logs extra
+    from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame  # optional: the logs extra
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate  # optional: the logs extra
+    from mcap.writer import CompressionType, Writer  # optional: the logs extra
 
     with open(path, "wb") as f:
         w = Writer(f, compression=CompressionType.ZSTD)

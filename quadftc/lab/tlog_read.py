@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mavframe import param_value
+from mavframe.dialect import mavutil
 from quadrotor.protocol import FLIGHT_T0_NAME
 
 
@@ -24,8 +25,6 @@ class TlogFacts:
 
 
 def read_tlog(path: Path, sysid: int = 1, compid: int = 1) -> TlogFacts:
-    from pymavlink import mavutil
-
     facts = TlogFacts()
     conn = mavutil.mavlink_connection(str(path), dialect="common", robust_parsing=True)
     boot_ms = 0
