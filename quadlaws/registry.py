@@ -18,6 +18,7 @@ from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
 
 from quadlaws.law import Law, LawError
+from quadlaws.policy import policy_law
 
 GROUP = "quadftc.laws"
 BUILTINS = {"cismc": "quadlaws.builtin_laws:CISMC", "pid": "quadlaws.builtin_laws:PID",
@@ -118,7 +119,6 @@ def get_law(name: str) -> Law:
     if is_file_spec(name):
         return _load_file(name)
     if is_policy_spec(name):  # a learned policy (quadlaws.policy): its name is the file's absolute path
-        from quadlaws.policy import policy_law
 
         return policy_law(canonical(name))
     ep = _entry_points().get(name)

@@ -20,6 +20,7 @@ import numpy as np
 from quadftc.lab.batch import same_batch
 from quadftc.lab.campaign.spec import NOT_AXES, Axis, SpecError, _default, build_scenario, parse_spec, scenario_flags
 from quadftc.lab.scenario import Scenario
+from quadrotor.airframe import load_airframe
 from quadrotor.fault import FAULT_KINDS, fault_vector
 from quadrotor.mixer import mixer_matrix
 from quadrotor.model import model_params
@@ -98,8 +99,6 @@ class EpisodeSampler:
 
 @lru_cache(maxsize=64)
 def _plant(sc_airframe: str, mismatch: Any) -> tuple[np.ndarray, np.ndarray, float]:
-    from quadrotor.airframe import load_airframe
-
     paf = mismatch.plant(load_airframe(sc_airframe))
     return model_params(paf), mixer_matrix(paf), float(paf.w2_max)
 
