@@ -44,7 +44,6 @@ from companion.command_dispatch import CommandDispatch
 from companion.config import CompanionConfig, CompanionConfigError
 from companion.link import MavLink
 from companion.lockstep import N_CONTROLS, LockstepResponder
-from companion.mav import ARMED, COMPANION_COMPONENT_ID, LOCKSTEP_FLAG, mavlink
 from companion.mission_sync import MissionSync, placeholder_schedule
 from companion.mqtt_bridge import MqttBridge
 from companion.param_client import ParamClient
@@ -56,6 +55,7 @@ from companion.task_stop import cancel_until_done
 from companion.telemetry import telemetry_sample
 from companion.vehicle_events import VehicleEvents
 from mavframe import param_value as param_wire
+from mavframe.dialect import ARMED, COMPANION_COMPONENT_ID, LOCKSTEP_FLAG, mavlink
 from mavframe.statustext import STATUSTEXT_LEN, text_field
 from mavframe.vehicle_events import event_message
 from quadlaws.controller import Controller, ControllerConfig
@@ -63,7 +63,7 @@ from quadrotor.airframe import load_airframe
 from quadrotor.mission import Schedule
 from quadrotor.protocol import VehicleEvent
 from quadrotor.storage import describe
-from quadrotor.wire import decode_hil
+from quadrotor.wire import decode_hil, encode_hil
 
 __all__ = ["Companion", "CompanionConfig", "CompanionConfigError"]
 
@@ -116,8 +116,6 @@ class Companion:
         ctl.update(0.0, xm)
         StateAssembler("standard", self.cfg.home).feed_values(0, (0.0,) * 6, (0.0,) * 6)
         if self.cfg.state_source == "hil":
-            from quadrotor.wire import encode_hil
-
             decode_hil(encode_hil(np.zeros(12), self.cfg.home), self.cfg.home)
         self.stats.reset_compute()
 

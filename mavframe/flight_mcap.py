@@ -34,7 +34,7 @@ JSON_CHANNELS = {"/state": STATE_FIELDS, "/motors": MOTOR_FIELDS, "/setpoint": S
 
 def file_descriptor_set(descriptor: Any) -> bytes:
     """A protobuf message's schema as Foxglove reads it: the FileDescriptorSet of its file and what it imports."""
-    from google.protobuf import descriptor_pb2
+    from google.protobuf import descriptor_pb2  # optional: the logs extra
 
     fds = descriptor_pb2.FileDescriptorSet()
     seen: set[str] = set()
@@ -64,9 +64,9 @@ def _num(v: float) -> float | None:
 
 class FlightMcap:
     def __init__(self, path: str | os.PathLike[str], home: Home) -> None:
-        from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
-        from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
-        from mcap.writer import CompressionType, Writer
+        from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform  # optional: the logs extra
+        from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame  # optional: the logs extra
+        from mcap.writer import CompressionType, Writer  # optional: the logs extra
 
         self._tf_cls, self._pose_cls = FrameTransform, PoseInFrame
         self._file: IO[bytes] | None = open(path, "wb")  # noqa: SIM115 (closed in close())

@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from pymavlink.dialects.v20 import common as mav_common
+
 from quadrotor.mission import (
     POSITION_COMMANDS,
     SUPPORTED_FRAMES,
@@ -55,10 +57,8 @@ def command_name(command: int) -> str:
     if command in SKIPPED:
         return SKIPPED[command][0]
     try:
-        from pymavlink.dialects.v20 import common
-
-        return str(common.enums["MAV_CMD"][command].name).removeprefix("MAV_CMD_")
-    except (ImportError, KeyError):
+        return str(mav_common.enums["MAV_CMD"][command].name).removeprefix("MAV_CMD_")
+    except KeyError:
         return "unknown"
 
 

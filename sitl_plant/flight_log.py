@@ -27,13 +27,14 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from mavframe.dialect import mavlink as mav
+from mavframe.flight_mcap import FlightMcap
 from mavframe.flight_ulog import FlightUlog, Status, VehicleSample
 from mavframe.px4_topics import NAV_STATE_BY_SUB_MODE, NAV_STATE_TERMINATION
 from quadrotor.geodetic import Home
 from quadrotor.physics import Vehicle
 from quadrotor.storage import describe
 from sitl_plant.ftp_files import param_entries
-from sitl_plant.mav import mavlink as mav
 from sitl_plant.params import PARAM_DEFS, Params
 
 log = logging.getLogger("sitl_plant")
@@ -174,8 +175,6 @@ class FlightLog:
                 "ver_sw": self._ver_sw, "ver_sw_release": (major << 24) | (minor << 16) | (patch << 8) | 255,
                 "sys_uuid": f"{uid:016x}", "time_ref_utc": 0}, param_entries(h.params), sysid=h.sysid)
             if self.mcap_path is not None:
-                from mavframe.flight_mcap import FlightMcap
-
                 self.mcap = FlightMcap(self.mcap_path, h.home)
         except OSError as exc:
             self.path = self.path or self.single or self.log_dir

@@ -12,6 +12,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from mavframe.dialect import mavlink as mav
 from quadrotor.geodetic import Home
 from quadrotor.mission import MAV_CMD_NAV_LAND
 from quadrotor.physics import Vehicle
@@ -27,7 +28,6 @@ from quadrotor.protocol import (
 from quadrotor.trajectory import LIM_V_DN, N_TRAJ, TR_POS, TR_VEL, TR_YAW, trajectory_start, trajectory_step
 from sitl_plant import navigator as nav
 from sitl_plant.failsafe import Failsafe
-from sitl_plant.mav import mavlink as mav
 from sitl_plant.mission_runner import MissionRunner, distance_error
 from sitl_plant.mission_server import MissionServer
 from sitl_plant.params import LOSS_LAND, Params

@@ -24,6 +24,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from mavframe.dialect import mavlink as mav
 from quadrotor.geodetic import Home, geodetic_to_enu
 from quadrotor.mission import RELATIVE_FRAMES, MissionItem
 from quadrotor.mission_items import (
@@ -43,7 +44,6 @@ from quadrotor.mission_items import (
     SKIPPED,
 )
 from sitl_plant import navigator as nav
-from sitl_plant.mav import mavlink as mav
 from sitl_plant.params import Params
 
 NAV_ITEMS = (NAV_WAYPOINT, NAV_TAKEOFF, NAV_LAND, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_LOITER_TURNS)

@@ -11,8 +11,13 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from mavframe import signing_key
+from quadftc.cli.export import convert
+from quadftc.ground.flight_runner import EXIT_NOT_FLOWN, FlyOptions, fly
+from quadftc.ground.gcs import STOP_SIGNAL, Interrupted
 from quadftc.lab.scenario import ScenarioError, add_scenario_arguments, scenario_from_args
-from quadlaws.registry import label
+from quadftc.lab.verdict import verdict_line
+from quadlaws.registry import display_name, label
 from quadrotor.jit import announce_first_compile
 
 DESCRIPTION = (
@@ -87,8 +92,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def stop_on_signals() -> Iterator[None]:
     """SIGINT and SIGTERM end the flight at its next wait (``quadftc.ground.gcs.Interrupted``), which then disarms and
     stops the children in its ``finally`` blocks. A second signal of either kind raises at once."""
-    from quadftc.ground.gcs import STOP_SIGNAL
-
     def _flag(signum: int, _frame: Any) -> None:
         if STOP_SIGNAL:
             raise KeyboardInterrupt
@@ -115,7 +118,6 @@ def signal_exit(signum: int, what: str) -> int:
 
 
 def fly_options(args: argparse.Namespace, out: Path, label: str = "fly"):  # -> FlyOptions
-    from quadftc.ground.flight_runner import FlyOptions
 
     for name in ("heartbeat_timeout", "wall_timeout"):
         v = getattr(args, name)
@@ -130,7 +132,6 @@ def fly_options(args: argparse.Namespace, out: Path, label: str = "fly"):  # -> 
             raise ScenarioError("--signing-key signs the link between the plant and companion fly starts; with "
                                 "--connect give it to those daemons (sitl_plant --companion-signing-key, companion "
                                 "--signing-key)")
-        from mavframe import signing_key
 
         try:
             signing_key(args.signing_key)
@@ -145,8 +146,6 @@ def fly_options(args: argparse.Namespace, out: Path, label: str = "fly"):  # -> 
             raise ScenarioError("--command-key and --mqtt-allow-unsigned-commands contradict each other: with a "
                                 "command key every command must be signed")
         if args.command_key is not None:
-            from mavframe import signing_key
-
             try:
                 signing_key(args.command_key)
             except ValueError as e:
@@ -167,9 +166,6 @@ def fly_options(args: argparse.Namespace, out: Path, label: str = "fly"):  # -> 
 
 
 def run(args: argparse.Namespace) -> int:
-    from quadftc.ground.flight_runner import EXIT_NOT_FLOWN, fly
-    from quadftc.lab.verdict import verdict_line
-
     try:
         sc = scenario_from_args(args)
         out = Path(args.out) if args.out else Path("flights") / f"stack-{label(sc.controller.law)}-g{sc.fault.gamma:g}"
@@ -177,7 +173,6 @@ def run(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         print(f"quadftc fly: {exc}", file=sys.stderr)
         return 2
-    from quadftc.ground.gcs import Interrupted
 
     announce_first_compile()
     try:
@@ -191,16 +186,16 @@ def run(args: argparse.Namespace) -> int:
     s = outcome.summary
     assert s is not None
     if args.mcap and outcome.data is not None:
-        from quadftc.cli.export import convert
-
         convert(out, outcome.data, s, {"mcap": out / "flight.mcap"})
     if args.json:
         print(json.dumps(s, indent=2))
     elif "rms_position_error_m" in s:
         print(verdict_line(s))
     else:
-        print(f"{s['controller'].upper()}: {'COMPLETED' if s['completed'] else 'NOT COMPLETED'} "
+        print(f"{display_name(s['controller'])}: {'COMPLETED' if s['completed'] else 'NOT COMPLETED'} "
               f"({s['verdict_source']})")
+    if s.get("differs_from_simulate"):
+        print(f"note: {s['differs_from_simulate']}", file=sys.stderr if args.json else sys.stdout)
     if outcome.reason:
         print(f"quadftc fly: {outcome.reason}", file=sys.stderr)
     loop = s.get("plant_loop")

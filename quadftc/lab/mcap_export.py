@@ -61,11 +61,11 @@ def _quat(phi: float, theta: float, psi: float) -> tuple[float, float, float, fl
 
 
 def write_flight_mcap(path: Path, data: FlightData, meta: FlightMeta) -> Path:
-    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
-    from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
-    from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
-    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
-    from mcap.writer import CompressionType, Writer
+    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform  # optional: the logs extra
+    from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive  # optional: the logs extra
+    from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame  # optional: the logs extra
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate  # optional: the logs extra
+    from mcap.writer import CompressionType, Writer  # optional: the logs extra
 
     with open(path, "wb") as f:
         w = Writer(f, compression=CompressionType.ZSTD)

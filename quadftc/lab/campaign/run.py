@@ -13,12 +13,27 @@ import pyarrow.parquet as pq
 from quadftc.lab.campaign.engines import run_dask, run_local
 from quadftc.lab.campaign.results import RESULTS, Store
 from quadftc.lab.campaign.spec import Spec, flight_flags, flight_table
+from quadftc.lab.campaign.summary import write_summary
 from quadftc.lab.campaign.tasks import GAMMA_FLAG, Task, make_tasks, run_task, task_scenarios
+from quadftc.lab.campaign.ulogs import ULOG_DIR, write_campaign_ulogs
 from quadftc.lab.progress_bar import CountBar
+from quadlaws.registry import is_file_spec
+
+
+def refuse_file_laws_on_dask(spec: Spec) -> None:
+    """A law from a file flies with --engine local only: a Dask worker, on another machine, has not got the file
+    (nor, if it had, would the code fingerprint that keeps its rows equal to ours cover it)."""
+    files = [law for law in spec.laws if is_file_spec(law)]
+    if files:
+        raise RuntimeError(f"laws: {', '.join(files)} is a file, which Dask workers cannot import; allowed with "
+                           "--engine dask: registered laws (a package with a quadftc.laws entry point, installed on "
+                           "every worker); or run this spec with --engine local")
 
 
 def run_campaign(spec: Spec, spec_text: str, out: Path, engine: str = "local", scheduler: str | None = None,
                  chunk: int = 256, progress: bool = True, ulog: bool = False) -> Path:
+    if engine == "dask":
+        refuse_file_laws_on_dask(spec)  # before anything is written or sent
     store = Store(out, spec)
     store.open(spec_text)
     cols = flight_table(spec)
@@ -60,8 +75,6 @@ def run_campaign(spec: Spec, spec_text: str, out: Path, engine: str = "local", s
 
 def _write_ulogs(spec: Spec, cols: dict[str, list[Any]], out: Path, progress: bool) -> None:
     """After the rows (which they leave alone): each flight flown again in this process for its ULog."""
-    from quadftc.lab.campaign.ulogs import ULOG_DIR, write_campaign_ulogs
-
     have = len(list((out / ULOG_DIR).glob("*.ulg"))) if (out / ULOG_DIR).is_dir() else 0
     bar = CountBar("ulog", initial=have) if progress else None
     count = have
@@ -81,8 +94,7 @@ def _write_ulogs(spec: Spec, cols: dict[str, list[Any]], out: Path, progress: bo
 
 def report(out: Path) -> list[Path]:
     """summary.json, summary.md and the figures, from results.parquet alone."""
-    from quadftc.lab.campaign.plots import plot_heatmaps, plot_survival_curves
-    from quadftc.lab.campaign.summary import write_summary
+    from quadftc.lab.campaign.plots import plot_heatmaps, plot_survival_curves  # optional: matplotlib
 
     table = pq.read_table(Path(out) / RESULTS)
     doc = write_summary(table, Path(out))

@@ -17,6 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from quadftc.lab.campaign.spec import Spec, build_scenario, flight_flags
+from quadftc.lab.simulate import simulate
+from quadftc.lab.ulog_export import meta_from_summary, write_flight_ulog
 
 ULOG_DIR = "ulog"
 
@@ -29,9 +31,6 @@ def ulog_path(out: Path, flight_id: int) -> Path:
 def write_campaign_ulogs(spec: Spec, cols: dict[str, list[Any]], out: Path, ids: Iterable[int] | None = None,
                          on_done: Callable[[int], None] | None = None) -> list[Path]:
     """The ULog of each flight in ``ids`` (default every one) that has none yet; returns the paths written."""
-    from quadftc.lab.simulate import simulate
-    from quadftc.lab.ulog_export import meta_from_summary, write_flight_ulog
-
     (Path(out) / ULOG_DIR).mkdir(parents=True, exist_ok=True)
     written = []
     for i in sorted(range(spec.n_flights) if ids is None else ids):
