@@ -4,3 +4,7 @@ import os
 os.environ.setdefault("MAVLINK20", "1")
 # Every sitl_plant a test starts runs lockstep as fast as the companion answers (alone it paces at real time).
 os.environ["PX4_SIM_SPEED_FACTOR"] = "0"
+
+# The tiers: tests marked by the fixtures that start processes, and every test checked for the processes it starts
+# (a plugin, so that it covers examples/laws/tests as well).
+pytest_plugins = ["support.tiers"]

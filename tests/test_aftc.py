@@ -240,6 +240,7 @@ def test_aftc_flies_past_the_hover_bound_where_cismc_and_pid_fall():
     assert res["aftc"][0]["rms_position_error_m"] <= 1.1 * res["cismc"][0]["rms_position_error_m"]
 
 
+@pytest.mark.processes
 def test_simulate_cli_with_aftc(tmp_path):
     env = {"PYTHONPATH": str(ROOT)}
     r = subprocess.run([sys.executable, "-m", "quadftc", "simulate", "--controller", "aftc", "--airframe", "physical",

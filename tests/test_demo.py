@@ -126,6 +126,7 @@ def test_an_axis_does_not_magnify_float_noise():
     plt.close(fig)
 
 
+@pytest.mark.processes
 def test_an_unknown_case_is_refused_in_one_line():
     r = subprocess.run([sys.executable, "-m", "quadftc", "demo", "--cases", "paper,nope"], capture_output=True,
                        text=True, timeout=60)

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.processes  # every test here runs the page's commands
+
 ROOT = Path(__file__).resolve().parents[1]
 DOC = (ROOT / "docs" / "laws.md").read_text()
 # Shorter flights than the page's (the last --duration wins); everything else exactly as written.
@@ -54,7 +56,6 @@ def test_the_one_file_law_flies_in_process_with_its_gains(workdir):
     assert r.returncode == 2 and f"{bad}: kp_xy = 200.0 is out of range; allowed [0, 100]" in r.stderr
 
 
-@pytest.mark.processes
 def test_the_one_file_law_flies_through_the_stack(workdir):
     r = run([*command("fly"), "--out", "flights/stack"], workdir)
     assert r.returncode == 0, r.stderr

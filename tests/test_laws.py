@@ -87,6 +87,7 @@ def test_a_law_that_outputs_w2_bypasses_the_filter_and_the_mixer(law_file):
     assert np.max(np.abs(r.data.x[:, 10] - r.data.x[0, 10])) < 1.2e-6
 
 
+@pytest.mark.processes
 def test_gains_files_are_read_into_the_dataclass_and_written_whole(law_file, tmp_path):
     good = tmp_path / "good.yaml"
     good.write_text("kp: 1.5\nmode: other\n")
@@ -111,6 +112,7 @@ def test_gains_files_are_read_into_the_dataclass_and_written_whole(law_file, tmp
     assert r.returncode == 2 and "channel 'x' is missing" in r.stderr
 
 
+@pytest.mark.processes
 @pytest.mark.parametrize("command", ["simulate", "sweep", "fly", "compare", "laws"])
 def test_an_unknown_law_is_one_line_listing_the_registered_ones(command, tmp_path):
     args = ["--controller", "lqr"] if command == "laws" else ["--controller", "cismc,lqr", "--out", str(tmp_path)]
@@ -121,12 +123,14 @@ def test_an_unknown_law_is_one_line_listing_the_registered_ones(command, tmp_pat
     assert "path/to/file.py:OBJECT" in r.stderr
 
 
+@pytest.mark.processes
 def test_the_companion_refuses_an_unknown_law_in_one_line():
     r = run_cli("--controller", "lqr", module="companion")
     assert r.returncode == 2 and r.stderr.count("\n") == 1
     assert r.stderr.startswith("companion: --controller 'lqr' is not known; allowed: cismc, pid, aftc")
 
 
+@pytest.mark.processes
 def test_quadftc_laws_lists_source_and_gains_schema(law_file):
     r = run_cli("laws", "--json")
     assert r.returncode == 0, r.stderr

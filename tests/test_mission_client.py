@@ -24,7 +24,6 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from process_stop import stop_process
 from quadftc.ground import mission_files as mf
 from quadftc.ground.mission_client import (
     MissionClient,
@@ -35,18 +34,14 @@ from quadftc.ground.mission_client import (
     mission_result_text,
 )
 from quadrotor.mission import MissionItem
+from support.ports import free_udp_port
+from support.processes import stop_process
 
 REPO = Path(__file__).resolve().parents[1]
 SQUARE = mf.load_mission(REPO / "missions" / "square.plan").items
 # Short timeouts keep the loss tests fast; the vehicle re-requests on its own (shorter) item timeout.
 FAST = ProtocolTimeouts(default_s=0.3, item_s=0.1, retries=5)
 VEHICLE_ITEM_TIMEOUT_S = 0.1
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def msg_seq(msg) -> int | None:
@@ -487,6 +482,7 @@ def quadftc(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
                           timeout=timeout, env=env, cwd=REPO)
 
 
+@pytest.mark.processes
 def test_cli_upload_verify_download_clear(vehicle_factory, tmp_path: Path) -> None:
     v, url = vehicle_factory()
     up = quadftc("upload", "missions/square.plan", "--connect", url, "--verify")
@@ -504,6 +500,7 @@ def test_cli_upload_verify_download_clear(vehicle_factory, tmp_path: Path) -> No
     assert not (tmp_path / "none.plan").exists()
 
 
+@pytest.mark.processes
 def test_cli_rejected_upload_prints_the_result_in_words(vehicle_factory) -> None:
     _v, url = vehicle_factory(Faults(reject_item={0: mavlink.MAV_MISSION_UNSUPPORTED_FRAME}))
     up = quadftc("upload", "missions/square.waypoints", "--connect", url)
@@ -512,6 +509,7 @@ def test_cli_rejected_upload_prints_the_result_in_words(vehicle_factory) -> None
                          "MAV_MISSION_UNSUPPORTED_FRAME: Coordinate frame is not supported.\n")
 
 
+@pytest.mark.processes
 def test_cli_no_vehicle_exits_2_in_bounded_time() -> None:
     url = f"udpin:127.0.0.1:{free_udp_port()}"
     t0 = time.monotonic()
@@ -522,6 +520,7 @@ def test_cli_no_vehicle_exits_2_in_bounded_time() -> None:
     assert time.monotonic() - t0 < 15
 
 
+@pytest.mark.processes
 @pytest.mark.parametrize("bad", ["nan", "unknown-frame", "empty", "out-of-range"])
 def test_cli_bad_file_is_rejected_before_anything_is_sent(tmp_path: Path, bad: str) -> None:
     line = "0\t0\t6\t16\t10\t0\t0\t90\t47.3977420\t8.5455940\t0\t1"
@@ -539,6 +538,7 @@ def test_cli_bad_file_is_rejected_before_anything_is_sent(tmp_path: Path, bad: s
     assert run.stderr.startswith(f"quadftc mission upload: error: {path}: ") and run.stderr.count("\n") == 1
 
 
+@pytest.mark.processes
 def test_cli_bad_arguments(tmp_path: Path) -> None:
     run = quadftc("download", str(tmp_path / "x.kml"), "--connect", "udpin:127.0.0.1:1")
     assert run.returncode == 2 and "unknown mission file type '.kml'" in run.stderr

@@ -73,6 +73,7 @@ def test_square_plan_and_waypoints_hold_identical_items() -> None:
     assert plan.home == Home() and wpl.home is None
 
 
+@pytest.mark.processes
 def test_committed_square_is_what_make_missions_writes(tmp_path: Path) -> None:
     check = subprocess.run([sys.executable, str(REPO / "scripts" / "make-missions"), "--check"],
                            capture_output=True, text=True, timeout=60)
@@ -84,6 +85,7 @@ def test_committed_square_is_what_make_missions_writes(tmp_path: Path) -> None:
     assert stale.returncode == 1 and "square.plan" in stale.stderr
 
 
+@pytest.mark.processes
 def test_make_missions_other_home(tmp_path: Path) -> None:
     home = Home(-33.8688, 151.2093, 20.0)
     run = subprocess.run([sys.executable, str(REPO / "scripts" / "make-missions"), "--out", str(tmp_path),

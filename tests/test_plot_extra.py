@@ -6,6 +6,10 @@ import json
 import subprocess
 import sys
 
+import pytest
+
+pytestmark = pytest.mark.processes  # each test runs a fresh interpreter
+
 # Run quadftc in a fresh interpreter in which "import matplotlib" fails as it does when it is not installed.
 WITHOUT_MATPLOTLIB = ("import sys; sys.modules['matplotlib'] = None; from quadftc.cli import main; "
                       "sys.exit(main(sys.argv[1:]))")

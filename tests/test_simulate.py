@@ -83,6 +83,7 @@ def run_cli(*args, timeout=120):
                           cwd=ROOT, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
 
 
+@pytest.mark.processes
 def test_simulate_cli_writes_the_flight_directory(tmp_path):
     r = run_cli("simulate", "--controller", "pid", "--reference", "step", "--gamma", "0.3", "--out", str(tmp_path))
     assert r.returncode == 1, r.stderr  # PID crashes there under the step reading
@@ -100,6 +101,7 @@ def test_simulate_cli_writes_the_flight_directory(tmp_path):
     assert data.t[-1] == pytest.approx(s["crash"]["time_s"])
 
 
+@pytest.mark.processes
 @pytest.mark.parametrize(("args", "message"), [
     (["--gamma", "1.5"], "fault gamma 1.5 is out of range; allowed [0, 1]"),
     (["--fault-motor", "7", "--gamma", "0.1"], "fault motor 7 is out of range; allowed 1, 2, 3, 4"),
@@ -121,6 +123,7 @@ def test_simulate_cli_rejects_bad_input(args, message, tmp_path):
     assert not (tmp_path / "summary.json").exists()
 
 
+@pytest.mark.processes
 def test_sweep_cli_json(tmp_path):
     r = run_cli("sweep", "--controller", "cismc,pid", "--gamma-min", "0.45", "--gamma-max", "0.55",
                 "--resolution", "0.01", "--json", "--out", str(tmp_path))
@@ -136,6 +139,7 @@ def test_sweep_cli_json(tmp_path):
     assert doc["hover_gamma_bound"] == pytest.approx(0.50071, abs=1e-5)
 
 
+@pytest.mark.processes
 def test_sweep_over_mass_mismatch_moves_the_hover_bound(tmp_path):
     # A plant 1.3 x heavier than the controller's model hovers at w^2 = 1.3 m g / (4 b) = 519.2, so a capped motor
     # leaves hover possible only for gamma < 1 - 519.2 / 800 = 0.351 (0.5007 at the nominal mass): the same laws,

@@ -3,7 +3,6 @@ scheduler redoes its chunks on the other, and the rows equal the local engine's,
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -13,24 +12,21 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
-from dask_client import connect
 from quadftc.lab.campaign.run import run_campaign
 from quadftc.lab.campaign.spec import parse_spec
+from support.dask_client import connect
+from support.ports import free_tcp_port
+
+pytestmark = pytest.mark.processes
 
 SPEC = {"base": {"reference": "step", "duration": 12}, "laws": ["cismc", "aftc"],
         "axes": {"gamma": {"from": 0.0, "to": 0.5, "step": 0.1}, "motor": [1, 2], "fault_time": [1, 2, 3]}}
 DASK = str(Path(sys.executable).parent / "dask")
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def cluster(tmp_path):
-    port = _free_port()
+    port = free_tcp_port()
     address = f"tcp://127.0.0.1:{port}"
     logs = tmp_path / "logs"
     logs.mkdir()
@@ -106,7 +102,7 @@ def test_workers_running_another_quadftc_are_refused_before_any_flight(tmp_path)
         shutil.copytree(repo / d, other / d, ignore=shutil.ignore_patterns("__pycache__"))
     with open(other / "quadrotor" / "physics.py", "a") as f:
         f.write("\n# another version of the plant\n")
-    port = _free_port()
+    port = free_tcp_port()
     address = f"tcp://127.0.0.1:{port}"
     logs = tmp_path / "logs"
     logs.mkdir()

@@ -20,6 +20,8 @@ from quadftc.lab.campaign.summary import wilson
 from quadftc.lab.scenario import add_scenario_arguments, scenario_from_args
 from quadftc.lab.simulate import simulate
 
+pytestmark = pytest.mark.processes
+
 SMALL = {"base": {"reference": "step", "duration": 14}, "laws": ["cismc", "pid", "aftc"],
          "axes": {"gamma": {"from": 0.0, "to": 0.9, "step": 0.15}, "motor": [1, 2], "fault_time": [1.0, 2.5]}}
 # Long enough that a kill lands mid-campaign (parts come every few tens of milliseconds), short for CI.

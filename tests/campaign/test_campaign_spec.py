@@ -76,6 +76,7 @@ def test_bad_specs_name_the_key_and_what_is_allowed(doc, message):
     assert str(exc.value).startswith(message)
 
 
+@pytest.mark.processes
 def test_cli_rejects_a_bad_spec_in_one_line_with_exit_2(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("laws: [cismc]\naxes:\n  fault_motor: [1, 7]\n")
@@ -86,6 +87,7 @@ def test_cli_rejects_a_bad_spec_in_one_line_with_exit_2(tmp_path):
     assert "axes.fault_motor=7: --fault-motor: fault motor 7 is out of range; allowed 1, 2, 3, 4" in r.stderr, r.stderr
 
 
+@pytest.mark.processes
 def test_dry_run_counts_the_flights_and_estimates_from_a_calibration(tmp_path):
     spec = tmp_path / "s.yaml"
     spec.write_text("base: {duration: 60}\nlaws: [cismc, pid]\naxes:\n  gamma: {from: 0, to: 1, step: 0.01}\n"

@@ -21,38 +21,18 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from process_stop import stop_process
 from quadrotor.geodetic import Home
 from quadrotor.mission import MissionItem, items_from_points
 from quadrotor.protocol import EVENT_VALUE_NAME
+from support.ports import free_udp_port
+from support.processes import REPO, child_env, stop_process
 
-REPO = Path(__file__).resolve().parents[2]
-SRC = REPO
 SQUARE_POINTS = [(0, 0, 0, 0), (10, 1.5, 0, 2), (20, 1.5, 1.5, 2), (30, 0, 1.5, 2), (40, 0, 0, 2)]
 MOSQUITTO = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
 
 
 def square_items(home: Home | None = None) -> list[MissionItem]:
     return items_from_points(SQUARE_POINTS, home or Home())
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def child_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(SRC) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    env["MAVLINK20"] = "1"
-    return env
 
 
 @dataclass

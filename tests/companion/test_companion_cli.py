@@ -5,7 +5,12 @@ from __future__ import annotations
 import subprocess
 import sys
 
-from companion_stack import child_env, free_udp_port
+import pytest
+
+from support.ports import free_udp_port
+from support.processes import child_env
+
+pytestmark = pytest.mark.processes
 
 BAD = {
     ("--controller", "lqr"): "--controller 'lqr' is not known; allowed: cismc, pid",

@@ -11,7 +11,6 @@ import pytest
 from companion_stack import (
     LinkProxy,
     Processes,
-    free_udp_port,
     in_process_flight,
     mavlink,
     read_plant_record,
@@ -25,6 +24,7 @@ from mavframe.dialect import px4_mode_is_mission
 from quadrotor.geodetic import Home
 from quadrotor.mission import items_from_points
 from quadrotor.protocol import VehicleEvent
+from support.ports import free_udp_port
 
 pytestmark = pytest.mark.processes
 

@@ -15,15 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from companion_stack import (
-    free_udp_port,
-    in_process_flight,
-    mavlink,
-    read_plant_record,
-    square_items,
-    start_flight,
-    wait_log,
-)
+from companion_stack import in_process_flight, mavlink, read_plant_record, square_items, start_flight, wait_log
+
+from support.ports import free_udp_port
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fuzz_frames import garbage

@@ -7,17 +7,12 @@ import time
 
 import numpy as np
 import pytest
-from companion_stack import (
-    Subscriber,
-    free_tcp_port,
-    in_process_flight,
-    read_plant_record,
-    start_flight,
-)
+from companion_stack import Subscriber, in_process_flight, read_plant_record, start_flight
 
 from companion.record import read_record
 from quadrotor.fault import Fault
 from quadrotor.protocol import VehicleEvent
+from support.ports import free_tcp_port
 
 pytestmark = [pytest.mark.processes, pytest.mark.broker]
 TELEMETRY_KEYS = {"t", "t_us", "wall_time", "position", "velocity", "attitude", "rates", "reference", "u_cmd", "u",

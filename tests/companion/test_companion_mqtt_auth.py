@@ -12,10 +12,11 @@ import time
 
 import paho.mqtt.client as mqtt
 import pytest
-from companion_stack import Subscriber, free_tcp_port, start_flight
+from companion_stack import Subscriber, start_flight
 
 from companion.commands import MAX_PAYLOAD
 from quadrotor.protocol import VehicleEvent
+from support.ports import free_tcp_port
 
 pytestmark = [pytest.mark.processes, pytest.mark.broker]
 ARMED = 128

@@ -11,12 +11,13 @@ import time
 from pathlib import Path
 
 import pytest
-from companion_stack import LinkProxy, free_udp_port, read_plant_record, start_flight, wait_log
+from companion_stack import LinkProxy, read_plant_record, start_flight, wait_log
 from test_companion_flight import assert_matches_in_process
 
 from quadrotor.geodetic import Home
 from quadrotor.mission import items_from_points
 from quadrotor.protocol import VehicleEvent
+from support.ports import free_udp_port
 
 pytestmark = pytest.mark.processes
 KEY = "3c" * 32

@@ -17,7 +17,7 @@ from companion_stack import in_process_flight, read_plant_record, start_flight
 from companion.record import read_record
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from small_disk import small_disk
+from support.small_disk import small_disk
 
 pytestmark = pytest.mark.processes
 

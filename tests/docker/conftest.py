@@ -16,6 +16,8 @@ from collections.abc import Iterator
 import pytest
 from docker_harness import BUILD_SCRIPT, ENGINE_SCRIPT, CommandError, Resources, engine_answers, run
 
+from support.tiers import starts
+
 ENGINE_TIMEOUT_S = 600.0  # apt-get install of docker.io/docker-compose/debootstrap on a fresh machine included
 BUILD_TIMEOUT_S = 1200.0  # two debootstraps, the wheelhouse and the project image on a fresh machine
 
@@ -36,6 +38,7 @@ def _once(what: str, cmd: list[str], timeout: float) -> None:
 
 
 @pytest.fixture(scope="session")
+@starts("docker")
 def docker_engine() -> Iterator[None]:
     answered_before = engine_answers()
     _once("no Docker engine could be had", [str(ENGINE_SCRIPT), "start"], ENGINE_TIMEOUT_S)
@@ -51,11 +54,13 @@ def docker_engine() -> Iterator[None]:
 
 
 @pytest.fixture(scope="session")
+@starts("docker")
 def docker_images(docker_engine: None) -> None:
     _once("the images could not be built", [str(BUILD_SCRIPT)], BUILD_TIMEOUT_S)
 
 
 @pytest.fixture
+@starts("docker")
 def docker_resources(docker_engine: None) -> Iterator[Resources]:
     res = Resources()
     try:

@@ -14,9 +14,10 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 import yaml
-from docker_harness import COMPOSE_FILE, REPO, compose_command, docker, free_loopback_port, run
+from docker_harness import COMPOSE_FILE, REPO, compose_command, docker, run
 
-from dask_client import connect
+from support.dask_client import connect
+from support.ports import free_tcp_port
 
 pytestmark = pytest.mark.docker
 
@@ -36,7 +37,7 @@ def _campaign(spec: Path, out: Path, *extra: str) -> subprocess.CompletedProcess
 
 def test_campaign_profile_scheduler_and_two_workers_give_the_local_rows(docker_images: None, tmp_path: Path) -> None:
     project = f"qftccamp{uuid.uuid4().hex[:10]}"  # [a-z0-9]: what compose v1 and v2 both keep of a name
-    port = free_loopback_port()
+    port = free_tcp_port()
     env = {**os.environ, "DASK_BIND": "127.0.0.1", "DASK_PORT": str(port), "WORKER_THREADS": "1"}
     volumes_before = set(docker("volume", "ls", "-q", timeout=30).stdout.split())
 

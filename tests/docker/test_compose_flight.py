@@ -38,9 +38,10 @@ from docker_harness import (
     compose_command,
     connack,
     docker,
-    free_loopback_port,
     run,
 )
+
+from support.ports import free_tcp_port
 
 pytestmark = pytest.mark.docker
 
@@ -106,7 +107,7 @@ class ComposeProject:
 @pytest.fixture
 def compose(docker_images: None) -> Iterator[ComposeProject]:
     # Compose v1 keeps only [a-z0-9] of a project name; v2 also allows '-' and '_'. Use what both keep.
-    project = ComposeProject(name=f"qftctest{uuid.uuid4().hex[:10]}", env={}, mqtt_port=free_loopback_port(),
+    project = ComposeProject(name=f"qftctest{uuid.uuid4().hex[:10]}", env={}, mqtt_port=free_tcp_port(),
                              volumes_before=frozenset(docker("volume", "ls", "-q", timeout=30).stdout.split()))
     project.env = {**os.environ, **SCENARIO, "MQTT_PORT": str(project.mqtt_port), "MQTT_BIND": "127.0.0.1"}
     try:

@@ -23,9 +23,10 @@ from docker_harness import (
     Resources,
     connack,
     docker,
-    free_loopback_port,
     run,
 )
+
+from support.ports import free_tcp_port
 
 pytestmark = pytest.mark.docker
 
@@ -128,7 +129,7 @@ def test_broker_carries_mqtt_between_containers_and_the_host(docker_images: None
     res = docker_resources
     network = res.name("net")
     docker("network", "create", "--label", res.label, network, timeout=30)
-    port = free_loopback_port()
+    port = free_tcp_port()
     broker = _start_broker(res, network, with_config=True, port=port)
     pw = {u: _password(res, u) for u in ("companion", "operator", "viewer")}
     assert len(set(pw.values())) == 3

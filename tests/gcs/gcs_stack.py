@@ -4,8 +4,6 @@ ground station (MAVSDK-Python 4) connected to the plant's ground-station link, e
 from __future__ import annotations
 
 import asyncio
-import os
-import socket
 import subprocess
 import sys
 import time
@@ -14,26 +12,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-REPO = Path(__file__).resolve().parents[2]
+from support.ports import free_udp_port
+from support.processes import child_env
+
 START_TIMEOUT_S = 120.0  # a first start compiles the numba kernels (a minute on a loaded machine)
 # the stack flies lockstep as fast as the two processes go (PX4 SITL's speed factor 0, whatever
 # PX4_SIM_SPEED_FACTOR says): MAVSDK sees a vehicle in fast motion, as on a sped-up PX4 SITL; every wait below is
 # on the vehicle's state, never on wall time alone
 PLANT_PACE: tuple[str, ...] = ("--speed-factor", "0")
 T = TypeVar("T")
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def child_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    env["MAVLINK20"] = "1"
-    return env
 
 
 @dataclass

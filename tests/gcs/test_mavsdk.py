@@ -14,7 +14,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from gcs_stack import REPO, Stack, child_env, first, start_stack
+from gcs_stack import Stack, first, start_stack
 from MAVProxy.modules.lib import param_ftp
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
@@ -30,6 +30,7 @@ from mavsdk.plugins.telemetry import FlightMode, LandedState
 
 from quadrotor.geodetic import Home
 from sitl_plant.params import PARAM_DEFS, Params
+from support.processes import REPO, child_env
 
 pytestmark = pytest.mark.processes
 SQUARE = REPO / "missions" / "square.plan"

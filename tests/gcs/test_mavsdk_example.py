@@ -7,7 +7,11 @@ import subprocess
 import sys
 
 import pytest
-from gcs_stack import REPO, child_env, free_udp_port
+
+from support.ports import free_udp_port
+from support.processes import REPO, child_env
+
+pytestmark = pytest.mark.processes
 
 EXAMPLE = REPO / "examples" / "mavsdk_square.py"
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -20,26 +19,15 @@ from quadftc.ground.processes import pid_running
 from quadftc.lab.flight_data import COLUMNS, FlightData
 from quadftc.lab.scenario import Scenario, scenario_from_args
 from quadftc.lab.simulate import simulate
+from support.ports import free_udp_port
+from support.processes import REPO, child_env
 
-REPO = Path(__file__).resolve().parents[2]
-SRC = REPO
 RUN_TIMEOUT_S = 180.0
 VERDICT_KEYS = ("completed", "crash", "yaw_control_lost", "rms_position_error_m", "max_position_error_m",
                 "max_tilt_deg", "final_position_error_m", "motor_saturation_fraction",
                 "actuator_saturation_fraction", "flown_s")
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def env() -> dict[str, str]:
-    e = dict(os.environ)
-    e["PYTHONPATH"] = str(SRC) + (os.pathsep + e["PYTHONPATH"] if e.get("PYTHONPATH") else "")
-    e["MAVLINK20"] = "1"
-    return e
 
 
 @dataclass
@@ -69,7 +57,7 @@ class Tracker:
     def popen(self, args: list[str], out: Path | None = None, **kw) -> subprocess.Popen[str]:
         if out is not None:
             self.dirs.append(out)
-        p = subprocess.Popen(args, env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        p = subprocess.Popen(args, env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              cwd=kw.pop("cwd", REPO), **kw)
         self.procs.append(p)
         return p
@@ -153,7 +141,7 @@ def starter(tracker, tmp_path):
     """A function that starts ``python -m <args>`` logging to tmp_path/<name>.log, killed by ``tracker``."""
     def start(name: str, args: list[str]) -> subprocess.Popen[bytes]:
         log = (tmp_path / f"{name}.log").open("w")
-        p = subprocess.Popen([sys.executable, "-m", *args], env=env(), stdout=log, stderr=subprocess.STDOUT)
+        p = subprocess.Popen([sys.executable, "-m", *args], env=child_env(), stdout=log, stderr=subprocess.STDOUT)
         log.close()
         tracker.procs.append(p)  # killed by the fixture whatever happens
         return p

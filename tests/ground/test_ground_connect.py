@@ -7,14 +7,15 @@ import json
 
 import numpy as np
 import pytest
-from ground_stack import compare_with_simulate, free_udp_port, plant_by_hand, scenario_of, starter, wait_log
+from ground_stack import compare_with_simulate, plant_by_hand, scenario_of, starter, wait_log
 
 from companion.record import read_record
-from process_stop import stop_process
 from quadftc.lab.flight_data import FlightData
 from quadftc.lab.simulate import judge, simulate
 from quadftc.lab.verdict import verdict_fields
-from small_disk import small_disk
+from support.ports import free_udp_port
+from support.processes import stop_process
+from support.small_disk import small_disk
 
 pytestmark = pytest.mark.processes
 

@@ -13,16 +13,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ground_stack import (
-    assert_children_gone,
-    children_of,
-    compare_with_simulate,
-    free_udp_port,
-)
+from ground_stack import assert_children_gone, children_of, compare_with_simulate
 
 from quadftc.ground.processes import pid_running
 from quadftc.lab.flight_data import FlightData
 from quadrotor.airframe import load_airframe
+from support.ports import free_udp_port
 
 pytestmark = pytest.mark.processes
 

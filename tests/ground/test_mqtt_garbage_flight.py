@@ -17,6 +17,7 @@ import pytest
 from ground_stack import compare_with_simulate
 
 from companion.commands import CommandError, parse_command
+from support.ports import free_tcp_port
 
 pytestmark = [pytest.mark.processes, pytest.mark.broker]
 
@@ -61,9 +62,7 @@ def _mutations(rng: random.Random, n: int) -> list[bytes]:
 
 @pytest.fixture
 def broker(tmp_path):
-    with socket.socket() as s:  # a free loopback TCP port for the broker
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_tcp_port()
     conf = tmp_path / "mosquitto.conf"
     conf.write_text(f"listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n")
     log = (tmp_path / "mosquitto.log").open("w")

@@ -15,10 +15,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ground_stack import compare_with_simulate, env, free_udp_port
+from ground_stack import compare_with_simulate
 
 from quadftc.ground.relay import DIRECTIONS, LinkFaults, Relay, RelayConfig, decide, uniforms
 from quadftc.lab.flight_data import COLUMNS, FlightData
+from support.ports import free_udp_port
+from support.processes import child_env
 
 TIMEOUT_S = 20.0
 
@@ -218,6 +220,7 @@ def _relay_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "quadftc", "relay", *args]
 
 
+@pytest.mark.processes
 @pytest.mark.parametrize("flag,value,allowed", [
     ("--drop", "1.5", "a probability in [0, 1]"),
     ("--duplicate", "0.1,0.2,0.3", "has 3 values"),
@@ -231,7 +234,7 @@ def _relay_cmd(*args: str) -> list[str]:
     ("--duration", "inf", "seconds"),
 ])
 def test_bad_flags_give_one_line_and_exit_2(flag, value, allowed):
-    r = subprocess.run(_relay_cmd("--duration", "1", "--listen", "127.0.0.1:0", f"{flag}={value}"), env=env(),
+    r = subprocess.run(_relay_cmd("--duration", "1", "--listen", "127.0.0.1:0", f"{flag}={value}"), env=child_env(),
                        capture_output=True, text=True, timeout=TIMEOUT_S)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
@@ -253,7 +256,7 @@ def test_the_command_stops_cleanly_on_a_signal_and_reports(tracker, tmp_path, si
     stats, log = tmp_path / "stats.json", tmp_path / "relay.log"
     with log.open("w") as f:
         p = subprocess.Popen(_relay_cmd("--listen", f"127.0.0.1:{port}", "--to", f"127.0.0.1:{sink_port}", "--drop",
-                                        "0.5", "--seed", "3", "--stats", str(stats)), env=env(), stderr=f,
+                                        "0.5", "--seed", "3", "--stats", str(stats)), env=child_env(), stderr=f,
                              stdout=subprocess.PIPE, text=True)
     tracker.procs.append(p)  # killed by the fixture whatever happens
     _wait_text(log, "listening on", p, TIMEOUT_S)
@@ -301,7 +304,7 @@ def _fly_through_relay(tracker, tmp_path: Path, name: str, relay_args: list[str]
 
     def start(log_name: str, args: list[str]) -> subprocess.Popen[bytes]:
         with (d / log_name).open("w") as log:
-            p = subprocess.Popen([sys.executable, "-m", *args], env=env(), stdout=log, stderr=subprocess.STDOUT)
+            p = subprocess.Popen([sys.executable, "-m", *args], env=child_env(), stdout=log, stderr=subprocess.STDOUT)
         tracker.procs.append(p)  # killed by the fixture whatever happens
         return p
 

@@ -8,10 +8,14 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
-from plant_harness import START_TIMEOUT_S, Peer, PlantProcess, plant_env
+from plant_harness import START_TIMEOUT_S, Peer, PlantProcess
+
+from support.processes import child_env
+from support.tiers import starts
 
 
 @pytest.fixture
+@starts("processes")
 def start_plant(tmp_path: Path) -> Iterator[Callable[..., PlantProcess]]:
     started: list[PlantProcess] = []
 
@@ -22,7 +26,7 @@ def start_plant(tmp_path: Path) -> Iterator[Callable[..., PlantProcess]]:
         args = [sys.executable, "-m", "sitl_plant", "--gcs", f"udpout:127.0.0.1:{gcs.port}",
                 "--companion", f"udpout:127.0.0.1:{comp.port}", *extra]
         with open(log_path, "wb") as logf:
-            proc = subprocess.Popen(args, stdout=logf, stderr=subprocess.STDOUT, env=plant_env(), cwd=tmp_path)
+            proc = subprocess.Popen(args, stdout=logf, stderr=subprocess.STDOUT, env=child_env(), cwd=tmp_path)
         p = PlantProcess(proc, gcs, comp, log_path, args, [gcs, comp])
         started.append(p)
         if wait:

@@ -21,16 +21,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from quadrotor.protocol import EVENT_VALUE_NAME
 
-REPO = Path(__file__).resolve().parents[2]
 START_TIMEOUT_S = 30.0  # the first start may compile the numba kernels
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 class Peer:
@@ -195,8 +186,3 @@ class PlantProcess:
         return self.proc.returncode
 
 
-def plant_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    env["MAVLINK20"] = "1"
-    return env

@@ -13,7 +13,10 @@ from pathlib import Path
 
 import pytest
 from plant_flight import hover_items, item_int, upload
-from plant_harness import REPO, Peer, free_udp_port, mavlink, plant_env
+from plant_harness import Peer, mavlink
+
+from support.ports import free_udp_port
+from support.processes import REPO, child_env
 
 pytestmark = pytest.mark.processes
 M = mavlink
@@ -216,7 +219,7 @@ def test_cli_rejects_bad_values_in_one_line(args, needle, capsys):
 
 def test_cli_bad_value_exit_code_from_the_module():
     r = subprocess.run([sys.executable, "-m", "sitl_plant", "--fault-motor", "1", "--gamma", "-0.1"],
-                       capture_output=True, text=True, timeout=60, env=plant_env(), cwd=REPO)
+                       capture_output=True, text=True, timeout=60, env=child_env(), cwd=REPO)
     assert r.returncode == 2
     assert r.stderr.strip() == "sitl_plant: error: --gamma -0.1 is out of range; allowed [0, 1]"
 
@@ -227,7 +230,7 @@ def test_listen_port_in_use_is_a_one_line_error():
     try:
         url = f"udpin:127.0.0.1:{busy.getsockname()[1]}"
         r = subprocess.run([sys.executable, "-m", "sitl_plant", "--gcs-listen", url], capture_output=True, text=True,
-                           timeout=60, env=plant_env(), cwd=REPO)
+                           timeout=60, env=child_env(), cwd=REPO)
     finally:
         busy.close()
     assert r.returncode == 2
@@ -237,7 +240,7 @@ def test_listen_port_in_use_is_a_one_line_error():
 
 def test_cli_help():
     r = subprocess.run([sys.executable, "-m", "sitl_plant", "--help"], capture_output=True, text=True, timeout=60,
-                       env=plant_env(), cwd=REPO)
+                       env=child_env(), cwd=REPO)
     assert r.returncode == 0
     for flag in ("--airframe", "--fault-motor", "--gamma", "--fault-time", "--gcs", "--companion", "--sysid",
                  "--home", "--lockstep", "--realtime", "--physics-rate", "--state-rate", "--tlog", "--signing-key",

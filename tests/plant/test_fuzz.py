@@ -12,9 +12,10 @@ from pathlib import Path
 
 import pytest
 from plant_flight import arm_and_start, fly, hover_items, upload
-from plant_harness import Peer, free_udp_port, mavlink
+from plant_harness import Peer, mavlink
 
 from sitl_plant.framing import crc
+from support.ports import free_udp_port
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fuzz_frames import spoofed_frame

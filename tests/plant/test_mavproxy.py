@@ -14,11 +14,12 @@ import time
 from pathlib import Path
 
 import pytest
-from plant_harness import REPO, Peer, free_udp_port, mavlink, plant_env
+from plant_harness import Peer, mavlink
 
-from process_stop import stop_process
 from quadrotor.geodetic import Home
 from sitl_plant.params import Params
+from support.ports import free_udp_port
+from support.processes import REPO, child_env, stop_process
 
 pytestmark = pytest.mark.processes
 M = mavlink
@@ -35,7 +36,7 @@ class MavProxy:
             [sys.executable, str(exe), f"--master={master or f'udpin:127.0.0.1:{master_port}'}",
              f"--state-basedir={basedir}",
              *([f"--default-modules={modules}"] if modules is not None else [])],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=plant_env(),
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=child_env(),
             cwd=basedir)
         self.lines: queue.Queue[tuple[float, str]] = queue.Queue()
         self.out: list[str] = []
@@ -201,7 +202,7 @@ def test_stock_mavproxy_flies_the_px4_way(start_plant, tmp_path):
     mp_port, comp_port = free_udp_port(), free_udp_port()
     with open(tmp_path / "companion.log", "wb") as log:
         companion = subprocess.Popen([sys.executable, "-m", "companion", "--connect", f"udpin:127.0.0.1:{comp_port}"],
-                                     stdout=log, stderr=subprocess.STDOUT, env=plant_env(), cwd=tmp_path)
+                                     stdout=log, stderr=subprocess.STDOUT, env=child_env(), cwd=tmp_path)
     p = start_plant("--gcs", f"udpout:127.0.0.1:{mp_port}", "--companion", f"udpout:127.0.0.1:{comp_port}",
                     wait=False)
     mp = MavProxy(mp_port, tmp_path, modules=None)

@@ -11,9 +11,10 @@ from pathlib import Path
 
 import pytest
 from plant_flight import arm_and_start, fly, hover_items, upload
-from plant_harness import Peer, mavlink, plant_env
+from plant_harness import Peer, mavlink
 
 from sitl_plant.links import signing_key
+from support.processes import child_env
 
 pytestmark = pytest.mark.processes
 M = mavlink
@@ -65,7 +66,7 @@ def test_tlog_both_directions_readable_by_mavlogdump(start_plant, tmp_path):
     assert p.stop() == 0
     dump = Path(sys.executable).with_name("mavlogdump.py")
     r = subprocess.run([sys.executable, str(dump), "--no-bad-data", str(tlog)], capture_output=True, text=True,
-                       timeout=120, env=plant_env())
+                       timeout=120, env=child_env())
     assert r.returncode == 0, r.stderr
     types = {line.split("{")[0].split()[-1] for line in r.stdout.splitlines() if "{" in line}
     # out: autopilot stream, state triple, protocol answers; in: the ground's requests and the companion's answers

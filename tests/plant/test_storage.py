@@ -13,7 +13,7 @@ from plant_flight import arm_and_start, fly, hover_items, upload
 from plant_harness import mavlink
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from small_disk import small_disk
+from support.small_disk import small_disk
 
 pytestmark = pytest.mark.processes
 M = mavlink
