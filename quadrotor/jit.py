@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 import sys
 import time
@@ -19,19 +20,67 @@ from typing import Any, TypeVar
 
 F = TypeVar("F", bound=Callable[..., Any])
 
-# The packages that hold kernels or call them; tests and benchmarks beside them at the root do not count.
+# The packages whose modules may hold kernels or what kernels use; tests and benchmarks beside them do not count.
 _PACKAGES = ("quadrotor", "mavframe", "quadlaws", "sitl_plant", "companion", "quadftc")
+# A module defines kernels when it applies one of this module's decorators (``@borrowing_kernel``) or calls one, as
+# quadlaws.law_kernels does on the parts it compiles; numba's own njit counts, and so, harmlessly, does any call of
+# a function whose name ends in "kernel" (quadlaws.controller's control_kernel, whose module is reached anyway).
+_DEFINES_KERNEL = re.compile(r"@[\w.]*kernel\b|kernel\(|njit\(")
+_IMPORT = re.compile(r"(?m)^\s*(?:from\s+([\w.]+)\s+import\s+(\([^)]*\)|[^\n]*)|import\s+([^\n]+))")
 
 _WANT_JIT = os.environ.get("QUADFTC_JIT", "1") not in ("0", "false", "no")
 
 
+def _module_files(modules: dict[str, Path], dotted: str) -> list[Path]:
+    """The project files that ``import dotted`` runs: every package ``__init__`` on the way and the module."""
+    parts = dotted.split(".")
+    return [modules[m] for m in (".".join(parts[:i]) for i in range(1, len(parts) + 1)) if m in modules]
+
+
+def _imported_files(modules: dict[str, Path], text: str) -> set[Path]:
+    """The project files a module's imports name, wherever they stand (a function-level import counts too)."""
+    found: set[Path] = set()
+    for frm, names, plain in _IMPORT.findall(text):
+        if frm:
+            found.update(_module_files(modules, frm))
+            for name in re.findall(r"[A-Za-z_]\w*", names if "(" in names else names.split("#")[0]):
+                found.update(_module_files(modules, f"{frm}.{name}"))  # ``from pkg import submodule``
+        else:
+            for name in plain.split("#")[0].split(","):
+                found.update(_module_files(modules, name.split(" as ")[0].strip()))
+    return found
+
+
+def kernel_sources(root: Path) -> list[Path]:
+    """The source files the compiled kernels depend on: each module that defines a kernel, and every project
+    module it imports, transitively (the kernels it calls, the constants numba freezes into it, and what those
+    import). A CLI, the plant's FTP server or the companion's MQTT bridge is not among them, so editing one leaves
+    the cache warm; editing anything a kernel can reach recompiles every kernel."""
+    modules: dict[str, Path] = {}
+    for path in (p for pkg in _PACKAGES for p in (root / pkg).rglob("*.py")):
+        parts = path.relative_to(root).with_suffix("").parts
+        modules[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    text = {p: p.read_text(encoding="utf-8", errors="replace") for p in modules.values()}
+    todo = [p for p, t in text.items() if _DEFINES_KERNEL.search(t)]
+    seen: set[Path] = set()
+    while todo:
+        p = todo.pop()
+        if p not in seen:
+            seen.add(p)
+            todo.extend(_imported_files(modules, text[p]) - seen)
+    return sorted(seen)
+
+
 def _source_hash() -> str:
-    """A hash of every source file of the project's packages. numba's on-disk cache is keyed on the file that holds
-    a kernel, not on the kernels it calls from other files, so an edited callee would leave callers stale."""
+    """A hash of the sources the kernels depend on (:func:`kernel_sources`), naming the cache folder.
+
+    numba's on-disk cache is keyed on the file that holds a kernel (its time stamp and size), not on the kernels it
+    calls or the constants it reads from other files, so an edited callee would leave its callers stale; a folder
+    per hash of them all is the invalidation numba lacks. A law from a file is hashed with this and its own
+    package (quadlaws.law_kernels.sources_hash)."""
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
-    sources = (p for pkg in _PACKAGES for p in (root / pkg).rglob("*.py"))
-    for path in sorted(sources):
+    for path in kernel_sources(root):
         h.update(path.relative_to(root).as_posix().encode())
         h.update(path.read_bytes())
     return h.hexdigest()[:16]

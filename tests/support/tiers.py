@@ -32,7 +32,9 @@ from typing import Any, TypeVar
 import pytest
 
 TIER_MARKERS = ("processes", "broker", "docker", "compose_flight")
-FAST_EXPRESSION = "not (" + " or ".join(TIER_MARKERS) + ")"
+# The tests of one Docker engine run in one pytest-xdist worker (--dist loadgroup): they share the engine, its
+# images and its build cache, and a second worker building or pruning beside them would race them.
+DOCKER_GROUP = "docker-engine"
 
 # Programs a unit test may run: short, local, nothing to stop. git reads the checkout (tests/test_repository.py);
 # the others are what the standard library and numba's or matplotlib's start-up probe the machine with.
@@ -173,10 +175,13 @@ def pytest_configure(config: pytest.Config) -> None:
         _hooked = True
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    grouping = config.pluginmanager.hasplugin("xdist")
     for item in items:
         for marker in sorted(fixture_markers(getattr(item, "fixturenames", ()))):
             item.add_marker(marker)
+        if grouping and (any(item.iter_markers("docker")) or any(item.iter_markers("compose_flight"))):
+            item.add_marker(pytest.mark.xdist_group(DOCKER_GROUP))
 
 
 @pytest.hookimpl(wrapper=True)

@@ -1,0 +1,71 @@
+"""The numba cache's key (quadrotor.jit): the sources the kernels depend on, and only those."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from quadrotor.jit import _source_hash, kernel_sources
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _tree(root: Path, files: dict[str, str]) -> None:
+    for rel, text in files.items():
+        path = root / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+
+
+TREE = {
+    "quadrotor/__init__.py": "",
+    "quadrotor/jit.py": "def kernel(fn):\n    return fn\n",
+    # no kernel here, but a kernel reads its constant (numba freezes it into the compiled code)
+    "quadrotor/layout.py": "N = 12\n",
+    # a kernel called by a kernel in another file
+    "quadrotor/callee.py": ("from quadrotor.jit import inline_kernel\n\n@inline_kernel\ndef twice(x):\n"
+                            "    return 2 * x\n"),
+    "quadrotor/physics.py": ("from quadrotor import callee\nfrom quadrotor.jit import (\n    borrowing_kernel,\n)\n"
+                             "from quadrotor.layout import N\n\n@borrowing_kernel\ndef step(x):\n"
+                             "    return callee.twice(x) + N\n"),
+    "quadrotor/helper.py": "def lazy():\n    import quadrotor.deep as d  # a function-level import counts too\n",
+    "quadrotor/deep.py": "K = 1\n",
+    "quadftc/__init__.py": "",
+    "quadftc/lab.py": "from quadrotor.jit import parallel_kernel\nfrom quadrotor.helper import lazy\n\n"
+                      "run = parallel_kernel(lambda x: x)\n",
+    # imports kernels and quadrotor.jit, defines none: a caller, not a dependency
+    "quadftc/cli.py": "from quadrotor.jit import announce_first_compile\nfrom quadftc.lab import run\n",
+    "quadftc/ftp.py": "import os\n",
+}
+
+
+def test_the_kernels_modules_and_everything_they_import_are_hashed_and_nothing_else(tmp_path):
+    _tree(tmp_path, TREE)
+    got = {p.relative_to(tmp_path).as_posix() for p in kernel_sources(tmp_path)}
+    assert got == {"quadrotor/__init__.py", "quadrotor/jit.py", "quadrotor/layout.py", "quadrotor/callee.py",
+                   "quadrotor/physics.py", "quadrotor/helper.py", "quadrotor/deep.py",
+                   "quadftc/lab.py"}
+
+
+def test_on_the_real_tree_every_kernel_module_is_in_the_key_and_the_daemons_io_and_clis_are_not():
+    got = {p.relative_to(ROOT).as_posix() for p in kernel_sources(ROOT)}
+    for kernel_module in ("quadrotor/physics.py", "quadrotor/trig.py", "quadlaws/builtin_laws.py",
+                          "quadlaws/law_kernels.py", "quadftc/lab/batch.py", "quadftc/lab/verdict.py"):
+        assert kernel_module in got
+    assert "quadlaws/controller.py" in got  # holds the state offsets the kernels index with
+    for outside in ("sitl_plant/ftp.py", "companion/mqtt_bridge.py", "quadftc/cli/simulate.py", "quadftc/cli/fly.py"):
+        assert outside not in got
+    decorated = {p.relative_to(ROOT).as_posix() for pkg in ("quadrotor", "quadlaws", "quadftc", "sitl_plant",
+                                                            "companion", "mavframe")
+                 for p in (ROOT / pkg).rglob("*.py") if "@borrowing_kernel\n" in p.read_text()
+                 or "@inline_kernel\n" in p.read_text() or "@kernel\n" in p.read_text()}
+    assert decorated and decorated <= got
+
+
+def test_the_key_is_a_hash_of_those_files():
+    import hashlib
+
+    h = hashlib.sha256()
+    for path in kernel_sources(ROOT):
+        h.update(path.relative_to(ROOT).as_posix().encode())
+        h.update(path.read_bytes())
+    assert _source_hash() == h.hexdigest()[:16]
