@@ -9,29 +9,41 @@ import sys
 from companion.task_stop import cancel_until_done
 
 
+class _CountingTask(asyncio.Task):
+    """A task that counts the cancellations asked of it."""
+
+    cancels = 0
+
+    def cancel(self, msg: object = None) -> bool:
+        self.cancels += 1
+        return super().cancel(msg)
+
+
 async def _sender_like_aiomqtts(confirmation: asyncio.Future, rounds: list[int]) -> None:
-    """aiomqtt's publish: the confirmation awaited through ``wait_for``, then the sender's loop goes on."""
+    """aiomqtt's publish: the confirmation awaited through ``wait_for``, then the sender's loop goes on to wait for
+    its next message (which never comes here, so nothing but a cancellation ends it)."""
     await asyncio.wait_for(confirmation, 5.0)
     while True:
         rounds[0] += 1
-        await asyncio.wait_for(asyncio.sleep(0.01), 5.0)
+        await asyncio.Event().wait()
 
 
-def _race(cancel) -> tuple[bool, int]:
-    """Cancel the sender in the very loop iteration its confirmation arrives; return (ended, loops run after)."""
+def _race(cancel) -> tuple[bool, int, int]:
+    """Cancel the sender in the very loop iteration its confirmation arrives; return (ended, times the sender's
+    loop ran after it, cancellations asked)."""
 
-    async def main() -> tuple[bool, int]:
+    async def main() -> tuple[bool, int, int]:
         confirmation = asyncio.get_running_loop().create_future()
         rounds = [0]
-        task = asyncio.create_task(_sender_like_aiomqtts(confirmation, rounds))
+        task = _CountingTask(_sender_like_aiomqtts(confirmation, rounds))
         await asyncio.sleep(0)  # the sender now waits inside wait_for
         confirmation.set_result(None)
         await cancel(task)
-        ended = task.done()
+        ended, cancels = task.done(), task.cancels
         if not ended:  # only the one-cancel case on 3.11 gets here; end it for the loop's sake
             task.cancel()
             await asyncio.gather(task, return_exceptions=True)
-        return ended, rounds[0]
+        return ended, rounds[0], cancels
 
     return asyncio.run(main())
 
@@ -45,12 +57,14 @@ def test_one_cancel_is_lost_on_python_3_11_and_cancel_until_done_ends_the_task_a
         left = await cancel_until_done([task], rounds=5, round_s=0.1)
         assert left == set()
 
-    ended, _ = _race(cancel_once)
+    fixed = sys.version_info >= (3, 12)
+    ended, _, _ = _race(cancel_once)
     # the bug this module exists for: on 3.11 the sender outlives its cancel (fixed in 3.12)
-    assert ended is (sys.version_info >= (3, 12))
-    ended, loops = _race(cancel_until)
+    assert ended is fixed
+    ended, loops, cancels = _race(cancel_until)
     assert ended
-    assert loops <= 20 if sys.version_info < (3, 12) else loops == 0  # one round of 0.1 s at 10 ms a loop
+    # on 3.11 the first cancellation is swallowed, the sender goes on once and the second round's ends it
+    assert (loops, cancels) == ((0, 1) if fixed else (1, 2))
 
 
 def test_a_task_that_outlasts_the_rounds_is_reported_with_its_name(caplog):
