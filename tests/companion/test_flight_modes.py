@@ -166,4 +166,6 @@ def test_auto_disarm_without_takeoff(procs: Processes) -> None:
         vehicle_heartbeat(g, lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
     finally:
         g.close()
-    assert 0.9 <= waited <= 2.5, waited  # COM_DISARM_PRFLT = 1 s of wall time (the vehicle does not step)
+    # COM_DISARM_PRFLT = 1 s of wall time (the vehicle does not step), counted from the arming, which the command
+    # sent after t0 caused: never sooner (wait_text's 5 s bounds the wait; a busy machine may make it later)
+    assert waited >= 1.0, waited

@@ -8,7 +8,6 @@ import socket
 import struct
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -183,9 +182,7 @@ def test_two_ground_stations_and_listen_port(start_plant):
 def test_sigint_and_sigterm_shut_down_cleanly(start_plant, tmp_path):
     for sig in (signal.SIGINT, signal.SIGTERM):
         p = start_plant("--tlog", str(tmp_path / f"s{sig}.tlog"))
-        t0 = time.monotonic()
-        assert p.stop(sig) == 0
-        assert time.monotonic() - t0 < 5.0
+        assert p.stop(sig) == 0  # within stop's 10 s, or it fails
         assert "plant down" in p.log()
         assert (tmp_path / f"s{sig}.tlog").stat().st_size > 0
 

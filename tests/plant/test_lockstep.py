@@ -1,15 +1,10 @@
-"""Lockstep and real-time flights through a real plant process with an in-test companion: the record, the frames,
-stale and duplicate answers, resends, companion loss, run-time faults, crash."""
+"""Lockstep flights through a real plant process with an in-test companion: the record and the frames, stale
+and duplicate answers and resends, a second mission start, NAV_LAND, run-to-run bit identity, HOME_POSITION."""
 
 from __future__ import annotations
 
-import csv
 import math
-import struct
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,54 +20,14 @@ from plant_flight import (
     next_state,
     upload,
 )
-from plant_harness import mavlink
+from plant_record import AUTO_LAND, AUTO_MISSION, W2MAX, M, force_disarm, read_record, state_of
 
 from quadrotor.airframe import load_airframe
 from quadrotor.geodetic import Home
 from quadrotor.mission import items_from_points
-from quadrotor.protocol import VehicleEvent
 from quadrotor.wire import encode_hil, encode_standard
-from sitl_plant.record import HEADER
 
 pytestmark = pytest.mark.processes
-M = mavlink
-W2MAX = load_airframe("paper").w2_max
-AUTO_MISSION = (4 << 16) | (4 << 24)
-AUTO_LAND = (4 << 16) | (6 << 24)
-
-
-def read_record(path: Path) -> list[dict[str, float]]:
-    with open(path) as f:
-        r = csv.reader(f)
-        header = next(r)
-        assert ",".join(header) == HEADER
-        rows = [{k: (int(v) if k == "t_us" else float(v)) for k, v in zip(header, row, strict=True)} for row in r]
-    # A closing row (the state after the last period, no command) may follow the periods; it is not a period.
-    if rows and math.isnan(rows[-1]["w2_cmd_1"]):
-        end = rows.pop()
-        assert not rows or end["t_us"] == rows[-1]["t_us"] + 4000
-    assert not any(math.isnan(r["w2_cmd_1"]) for r in rows)
-    return rows
-
-
-def state_of(row: dict[str, float]) -> np.ndarray:
-    return np.array([row[k] for k in ("phi", "dphi", "theta", "dtheta", "psi", "dpsi", "x", "dx", "y", "dy", "z",
-                                      "dz")])
-
-
-def force_disarm(g) -> int | None:
-    """Disarm with the force magic; in the air the motors stop and the vehicle falls: wait until it hits the ground
-    (the record is complete then) and return the mission time of the disarm, us (None: it was on the ground)."""
-    g.drain()
-    assert g.command(400, 0, 21196).result == M.MAV_RESULT_ACCEPTED
-    forced = [t for _, t in g.texts() if t.startswith("disarm: forced in the air")]
-    if not forced:
-        try:
-            forced = [g.expect_text("disarm: forced in the air", timeout=0.5)[1]]
-        except AssertionError:
-            return None
-    g.expect_text("crash:", timeout=10.0)  # the fall ends on the ground (or tumbling, if it was tilting)
-    return round(float(forced[0].split("at t=")[1].split(",")[0]) * 1e6)
 
 
 def test_hover_flight_record_and_frames(start_plant, tmp_path):
@@ -192,96 +147,6 @@ def test_duplicate_stale_unarmed_answers_and_resend(start_plant, tmp_path):
     assert "2 answers" in p.log() and "2 stale" in p.log() and "1 unarmed" in p.log()
 
 
-@pytest.mark.parametrize("action", ["land", "terminate"])
-def test_companion_loss_failsafe(start_plant, tmp_path, action):
-    rec = tmp_path / "rec.csv"
-    p = start_plant("--record", str(rec), "--loss-timeout", "0.5", "--loss-action", action)
-    g, c = p.gcs, p.comp
-    assert upload(g, hover_items(z=1.0)) == M.MAV_MISSION_ACCEPTED
-    arm_and_start(g)
-    fly(c, 750, z_ref=1.0)  # 3 s: airborne at ~1 m; then the companion goes quiet
-    t0 = time.monotonic()
-    sev, text = g.expect_text("failsafe: companion lost", timeout=3.0)
-    assert 0.45 <= time.monotonic() - t0 <= 2.0
-    assert sev == M.MAV_SEVERITY_CRITICAL
-    assert text.endswith(f"action: {action}")
-    ss = g.expect("SYS_STATUS")
-    ctl = M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-    assert ss.onboard_control_sensors_present & ctl == ctl and not ss.onboard_control_sensors_health & ctl
-    if action == "land":
-        hb = g.expect("HEARTBEAT", cond=lambda m: m.custom_mode == AUTO_LAND)
-        assert hb.system_status == M.MAV_STATE_CRITICAL and hb.base_mode & ARMED
-        g.expect_text("failsafe: touched down", timeout=10.0)
-    else:
-        hb = g.expect("HEARTBEAT", cond=lambda m: m.system_status == M.MAV_STATE_FLIGHT_TERMINATION)
-        assert not hb.base_mode & ARMED
-        sev, _ = g.expect_text("crash: ground impact", timeout=10.0)
-        assert sev == M.MAV_SEVERITY_EMERGENCY
-    g.expect("HEARTBEAT", cond=lambda m: not m.base_mode & ARMED)
-    rows = read_record(rec)
-    assert [r["t_us"] for r in rows] == [k * 4000 for k in range(len(rows))]
-    after = rows[750:]
-    assert after, "the plant kept stepping on its own after the loss"
-    expect_w2 = 0.9 * load_airframe("paper").hover_w2 if action == "land" else 0.0
-    assert all(r["w2_cmd_1"] == expect_w2 and r["w2_cmd_4"] == expect_w2 for r in after[1:])
-    assert rows[-1]["z"] < 0.05
-
-
-def test_fault_set_at_run_time_caps_motor_from_onset(start_plant, tmp_path):
-    rec = tmp_path / "rec.csv"
-    p = start_plant("--record", str(rec))
-    g, c = p.gcs, p.comp
-    for name, v in (("SIM_FAULT_T", 0.5), ("SIM_FAULT_GAMMA", 0.3), ("SIM_FAULT_MOT", 1.0)):
-        g.send(M.MAVLink_param_set_message(1, 1, name.encode(), v, M.MAV_PARAM_TYPE_REAL32))
-        g.expect("PARAM_VALUE", cond=lambda m, n=name: m.param_id == n)
-    assert upload(g, hover_items()) == M.MAV_MISSION_ACCEPTED
-    arm_and_start(g)
-    fly(c, 250)
-    sev, text = g.expect_text("fault:")
-    assert sev == M.MAV_SEVERITY_CRITICAL
-    assert text == "fault: motor 1 hard-over gamma 0.3 active at t=0.500"
-    g.drain()
-    assert g.expect("HEARTBEAT").system_status == M.MAV_STATE_CRITICAL
-    force_disarm(g)
-    rows = read_record(rec)
-    cap = (1.0 - float(np.float32(0.3))) * W2MAX
-    # period k's last physics substep is at 4k + 3 ms: the cap acts from the period starting at 500 ms
-    assert all(r["w2_cap_1"] == W2MAX for r in rows if r["t_us"] < 500_000)
-    assert all(r["w2_cap_1"] == cap for r in rows if r["t_us"] >= 500_000)
-    assert all(r["w2_cap_2"] == W2MAX for r in rows)
-    assert all(r["w2_1"] <= cap for r in rows if r["t_us"] >= 500_000)
-
-
-def test_nan_commands_clamped_once_then_crash(start_plant, tmp_path):
-    p = start_plant("--fault-motor", "2", "--gamma", "0.2", "--fault-time", "100")
-    g, c = p.gcs, p.comp
-    assert upload(g, hover_items()) == M.MAV_MISSION_ACCEPTED
-    arm_and_start(g)
-    fly(c, 400)
-    for _ in range(1000):  # motors off: ~1.5 s of mission time to fall from 2 m
-        st = next_state(c, timeout=1.0)
-        answer(c, st.hsq.time_usec, [math.nan, -math.inf, -1.0, 0.0])
-        g.poll()
-        if VehicleEvent.CRASH in g.events():
-            break
-    assert VehicleEvent.CRASH in g.events()
-    sev, crash = g.expect_text("crash:")  # the words, for humans
-    assert sev == M.MAV_SEVERITY_EMERGENCY and "ground impact" in crash
-    clamped = [t for _, t in g.texts() if t.startswith("actuators: clamped")]
-    assert len(clamped) == 1 and "clamped 3" in clamped[0]
-    g.drain()
-    assert g.expect("HEARTBEAT").system_status == M.MAV_STATE_EMERGENCY
-    assert not [t for _, t in g.texts() if t.startswith("fault:")]  # onset at 100 s never came
-    c.drain()
-    later = [m.time_usec for m in c.collect(0.5) if m.get_type() == "HIL_STATE_QUATERNION"]
-    assert later and max(later) <= crash_time_us(crash)  # stepping stopped at the crash
-    assert g.command(400, 1).result == M.MAV_RESULT_DENIED
-
-
-def crash_time_us(text: str) -> int:
-    return round(float(text.split("t=")[1]) * 1e6)
-
-
 def test_second_mission_start_is_a_new_leg_not_a_restart(start_plant):
     """Issue 17 finding 4: a MISSION_START while the mission runs does not restart mission time (the vehicle dived
     from 2.0 to 0.65 m when the reference jumped back to t = 0); NaN is refused, a start from an item is a leg to
@@ -322,26 +187,6 @@ def test_second_mission_start_is_a_new_leg_not_a_restart(start_plant):
         assert tgt[n].vy == pytest.approx(jdt2 * (n + 1) * (n + 2) / 2, rel=1e-4), n
         assert abs(tgt[n].vx) < 1e-6  # north: what the vehicle's own drift was at the command
     assert g.expect("HEARTBEAT").custom_mode == AUTO_MISSION
-
-
-def test_realtime_paced_by_wall_clock(start_plant):
-    p = start_plant("--realtime", "--loss-timeout", "0.5")
-    g, c = p.gcs, p.comp
-    assert upload(g, hover_items()) == M.MAV_MISSION_ACCEPTED
-    arm_and_start(g)
-    t0 = time.monotonic()
-    first = last = None
-    while time.monotonic() - t0 < 1.0:
-        m = c.recv(0.2)
-        if m is not None and m.get_type() == "HIL_STATE_QUATERNION":
-            first = first if first is not None else m.time_usec
-            last = m.time_usec
-            answer(c, m.time_usec, HOVER_FRACTION * 1.05)
-    assert first is not None and last is not None
-    sim = (last - first) * 1e-6
-    assert 0.8 <= sim <= 1.1  # ~1 s of simulated time in ~1 s of wall time
-    _, text = g.expect_text("failsafe: companion lost", timeout=3.0)
-    assert text.endswith("action: land")
 
 
 def test_nav_land_command_lands_closed_loop_and_disarms(start_plant, tmp_path):
@@ -391,29 +236,6 @@ def test_nav_land_command_lands_closed_loop_and_disarms(start_plant, tmp_path):
     assert not [t for _, t in g.texts() if t.startswith(("failsafe", "crash"))]
 
 
-def test_companion_loss_hold_keeps_last_command(start_plant, tmp_path):
-    rec = tmp_path / "rec.csv"
-    p = start_plant("--record", str(rec), "--loss-timeout", "0.5", "--loss-action", "hold")
-    g, c = p.gcs, p.comp
-    assert upload(g, hover_items(z=1.0)) == M.MAV_MISSION_ACCEPTED
-    arm_and_start(g)
-    seen = fly(c, 500, z_ref=1.0)
-    _, text = g.expect_text("failsafe: companion lost", timeout=3.0)
-    assert text.endswith("action: hold last command")
-    g.drain()
-    hb = g.expect("HEARTBEAT")
-    assert hb.base_mode & ARMED and hb.custom_mode == AUTO_MISSION and hb.system_status == M.MAV_STATE_CRITICAL
-    last = seen[-1]
-    u = float(np.float32(altitude_control(-last.lpn.z, -last.lpn.vz, 1.0))) * W2MAX
-    # the plant flies on by itself at wall pace: wait until it has stepped past the loss, then stop it
-    t0 = g.flight_t0_ms()
-    g.expect("LOCAL_POSITION_NED", timeout=5.0, cond=lambda m: m.time_boot_ms - t0 > 500 * 4 + 400)
-    t_off = force_disarm(g)
-    rows = read_record(rec)
-    assert len(rows) > 600
-    assert all(r["w2_cmd_1"] == u and r["w2_cmd_3"] == u for r in rows[500:] if r["t_us"] < t_off)
-
-
 def test_lockstep_is_bit_identical_run_to_run(start_plant, tmp_path):
     texts = []
     for i in range(2):
@@ -427,85 +249,6 @@ def test_lockstep_is_bit_identical_run_to_run(start_plant, tmp_path):
         assert p.stop() == 0
     assert texts[0] == texts[1]
     assert len(read_record(tmp_path / "rec0.csv")) > 500
-
-
-def test_wind_set_at_run_time_pushes_the_vehicle_downwind(start_plant, tmp_path):
-    """SIM_WIND_SPD / SIM_WIND_DIR by the parameter protocol, before and during a mission: the air-relative drag of
-    the model pushes a vehicle that holds level towards where the wind blows."""
-    rec = tmp_path / "rec.csv"
-    p = start_plant("--record", str(rec))
-    g, c = p.gcs, p.comp
-    for name, v in (("SIM_WIND_SPD", 40.0), ("SIM_WIND_DIR", 270.0)):  # a west wind: the air moves east
-        g.send(M.MAVLink_param_set_message(1, 1, name.encode(), v, M.MAV_PARAM_TYPE_REAL32))
-        assert g.expect("PARAM_VALUE", cond=lambda m, n=name: m.param_id == n).param_value == v
-    assert upload(g, hover_items()) == M.MAV_MISSION_ACCEPTED
-    arm_and_start(g)
-    fly(c, 500)
-    g.send(M.MAVLink_param_set_message(1, 1, b"SIM_WIND_DIR", 180.0, M.MAV_PARAM_TYPE_REAL32))  # now from the south
-    g.expect("PARAM_VALUE", cond=lambda m: m.param_id == "SIM_WIND_DIR")
-    fly(c, 500)
-    t_off = force_disarm(g)
-    rows = [r for r in read_record(rec) if r["t_us"] < t_off]  # the flight, not the fall after the disarm
-    af = load_airframe("paper")
-    # all four motors alike, no tilt: the drag k_x / m (40 - x') is the only horizontal force, at most 40 k / m
-    first = [r for r in rows if r["t_us"] < 2_000_000]
-    assert 0.0 < first[-1]["dx"] < 40.0 * af.kx / af.m * 2.0
-    assert all(abs(r["dy"]) < 1e-9 for r in first)  # cos(270 deg) is -1.8e-16 in floating point, not 0
-    later = rows[-1]
-    assert later["dy"] > 0.0 and later["dx"] < 40.0 * af.kx / af.m * 4.0
-
-
-def test_inject_failure_the_px4_way(start_plant, tmp_path):
-    """MAV_CMD_INJECT_FAILURE (420) as MAVSDK's failure.inject sends it: denied until SYS_FAILURE_EN = 1 (PX4's
-    default 0); then SYSTEM_MOTOR (101) OFF on motor 2 is the fault model's hard-over gamma 1 from now, announced as
-    every fault is; OK clears it; STUCK holds the motor at the speed it turned at the command; instance 0 is every
-    motor (OFF: every cap 0), except STUCK (one level for four speeds)."""
-    rec = tmp_path / "rec.csv"
-    p = start_plant("--record", str(rec))
-    g, c = p.gcs, p.comp
-    assert upload(g, hover_items()) == M.MAV_MISSION_ACCEPTED
-    arm_and_start(g)
-    fly(c, 250)
-    off, stuck, ok = M.FAILURE_TYPE_OFF, M.FAILURE_TYPE_STUCK, M.FAILURE_TYPE_OK
-    assert g.command(M.MAV_CMD_INJECT_FAILURE, 101, off, 2).result == M.MAV_RESULT_DENIED
-    assert g.expect_text("failure injection")[1] == "failure injection: refused, SYS_FAILURE_EN is 0"
-    one = struct.unpack("<f", struct.pack("<i", 1))[0]  # INT32, byte-wise in the float field (as PX4 and QGC)
-    g.send(M.MAVLink_param_set_message(1, 1, b"SYS_FAILURE_EN", one, M.MAV_PARAM_TYPE_INT32))
-    g.expect("PARAM_VALUE", cond=lambda m: m.param_id == "SYS_FAILURE_EN")
-    assert g.command(M.MAV_CMD_INJECT_FAILURE, 101, stuck, 0).result == M.MAV_RESULT_DENIED  # 4 speeds, 1 level
-    assert g.expect_text("failure injection: all")[1].startswith("failure injection: all motors refused, STUCK")
-    assert g.command(M.MAV_CMD_INJECT_FAILURE, 101, off, 2).result == M.MAV_RESULT_ACCEPTED
-    fly(c, 5)
-    sev, text = g.expect_text("fault: motor 2")
-    assert sev == M.MAV_SEVERITY_CRITICAL and text.startswith("fault: motor 2 hard-over gamma 1 active at t=")
-    t_off = round(float(text.split("at t=")[1]) * 1e6)
-    assert g.command(M.MAV_CMD_INJECT_FAILURE, 101, ok, 2).result == M.MAV_RESULT_ACCEPTED
-    fly(c, 5)
-    assert g.expect_text("fault: cleared")
-    assert g.command(M.MAV_CMD_INJECT_FAILURE, 101, stuck, 3).result == M.MAV_RESULT_ACCEPTED
-    fly(c, 50, z_ref=3.0)  # the others climb; motor 3 keeps its speed
-    assert g.command(M.MAV_CMD_INJECT_FAILURE, 101, ok, 3).result == M.MAV_RESULT_ACCEPTED
-    fly(c, 2)
-    g.drain()
-    t_end = round(float([t for _, t in g.texts() if t.startswith("fault: cleared")][-1].split("at t=")[1]) * 1e6)
-    assert g.command(M.MAV_CMD_INJECT_FAILURE, 101, off, 0).result == M.MAV_RESULT_ACCEPTED  # instance 0: all four
-    fly(c, 5)
-    t_all = round(float(g.expect_text("fault: motor all hard-over gamma 1 active")[1].split("at t=")[1]) * 1e6)
-    assert g.command(M.MAV_CMD_INJECT_FAILURE, 101, ok, 0).result == M.MAV_RESULT_ACCEPTED
-    fly(c, 2)
-    g.drain()
-    t_all_end = round(float([t for _, t in g.texts() if t.startswith("fault: cleared")][-1].split("at t=")[1]) * 1e6)
-    force_disarm(g)
-    every = read_record(rec)
-    all_dead = [r for r in every if t_all <= r["t_us"] < t_all_end]
-    assert len(all_dead) >= 4 and all(r[f"w2_cap_{i}"] == 0.0 for r in all_dead for i in range(1, 5))
-    assert all(r[f"w2_cap_{i}"] > 0.0 for r in every if t_end <= r["t_us"] < t_all for i in range(1, 5))
-    rows = [r for r in every if r["t_us"] < t_end]
-    dead = [r for r in rows if r["t_us"] >= t_off][:5]
-    assert dead and all(r["w2_cap_2"] == 0.0 and r["w2_2"] == 0.0 for r in dead)  # gamma 1: the cap is 0
-    assert rows[-1]["w2_3"] != rows[-1]["w2_1"]
-    held = {r["w2_3"] for r in rows[-40:]}
-    assert len(held) == 1  # stuck: one speed whatever it is told
 
 
 def test_home_position_on_request(start_plant):
@@ -541,21 +284,3 @@ def test_home_position_on_request(start_plant):
     assert (hp.latitude, hp.longitude, hp.altitude, hp.x, hp.y, hp.z) == (475_000_000, 82_500_000, 500_000, 0, 0, 0)
     assert g.command(M.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, 48.5, 8.25, 500.0).result == M.MAV_RESULT_DENIED  # 111 km
     assert g.expect_text("home: refused")[1].startswith("home: refused, 48.5, 8.25, 500.0 is not within 10 km")
-
-
-def test_speed_factor_paces_lockstep(start_plant, tmp_path):
-    """--speed-factor 1 (PX4 SITL's): lockstep at real-time pace, the same numbers; a bad factor is one line, exit 2."""
-    rec = tmp_path / "rec.csv"
-    p = start_plant("--speed-factor", "1", "--record", str(rec))
-    g, c = p.gcs, p.comp
-    assert upload(g, hover_items()) == M.MAV_MISSION_ACCEPTED
-    arm_and_start(g)
-    t0 = time.monotonic()
-    seen = fly(c, 250)
-    wall = time.monotonic() - t0
-    assert [s.hsq.time_usec for s in seen] == [k * 4000 for k in range(250)]
-    assert wall >= 0.95 * 249 * 0.004, wall  # state k goes out at its slot, k x 4 ms after the start
-    r = subprocess.run([sys.executable, "-m", "sitl_plant", "--speed-factor", "-1"], capture_output=True, text=True,
-                       timeout=60)
-    assert r.returncode == 2 and r.stderr.strip().endswith(
-        "speed factor -1.0 is out of range; allowed 0 (as fast as possible) or [0.01, 1000]")

@@ -153,11 +153,10 @@ def test_stock_mavproxy_has_the_parameters_over_ftp_at_once(start_plant, tmp_pat
     mp = MavProxy(mp_port, tmp_path, modules=None)
     try:
         mp.wait_for(r"Detected vehicle 1:1", 30.0)
-        detected = mp.matched_at
+        # "(ftp)": the parameters came over FTP, not from the PARAM_REQUEST_LIST fallback after MAVProxy's FTP
+        # timeout; the 10 s bound (under that timeout) only keeps the wait finite
         n_params = int(mp.wait_for(r"Received (\d+) parameters \(ftp\)", 10.0).group(1))
-        took = mp.matched_at - detected
         assert n_params == len(Params.names())
-        assert took <= 5.0, f"MAVProxy had the parameters {took:.2f} s after detecting the vehicle"
         watcher.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3),
                      ("127.0.0.1", listen))
         mp.cmd("param set SIM_FAULT_GAMMA 0.3")

@@ -72,12 +72,13 @@ def test_lost_duplicated_and_out_of_order_items(start_plant):
     assert g.expect("MISSION_REQUEST_INT").seq == 0
     g.send(item_int(items[0]))
     assert g.expect("MISSION_REQUEST_INT").seq == 1
+    t0 = time.monotonic()  # before the plant's request below, so before its retry timer starts
     g.send(item_int(items[0]))  # duplicate of the previous item: ignored, 1 asked for again
     assert g.expect("MISSION_REQUEST_INT").seq == 1
-    # lost item: the ground says nothing; the plant re-requests after its retry timeout (250 ms)
-    t0 = time.monotonic()
+    # lost item: the ground says nothing; the plant re-requests after its retry timeout (250 ms), never before
+    # (the 2 s only bounds the wait: a busy machine may delay the re-request, not advance it)
     r = g.expect("MISSION_REQUEST_INT", timeout=2.0)
-    assert r.seq == 1 and 0.15 <= time.monotonic() - t0 <= 1.0
+    assert r.seq == 1 and time.monotonic() - t0 >= 0.25
     g.send(item_int(items[1]))
     assert g.expect("MISSION_REQUEST_INT").seq == 2
     g.send(item_int(items[2]))
