@@ -1,5 +1,5 @@
-"""Test harness for process-level flights: free loopback ports, the plant and companion as real processes, a small
-pymavlink ground station, a Mosquitto broker, and the in-process reference loop."""
+"""Test harness for process-level flights: the plant and companion as real processes, Mosquitto brokers (plain and
+TLS), and a flight of the two with a ground station on free loopback ports, the mission uploaded."""
 
 from __future__ import annotations
 
@@ -15,15 +15,12 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
-import numpy as np
-from pymavlink import mavutil
+from companion_gcs import Gcs
 from pymavlink.dialects.v20 import common as mavlink
 
 from quadrotor.geodetic import Home
 from quadrotor.mission import MissionItem, items_from_points
-from quadrotor.protocol import EVENT_VALUE_NAME
 from support.ports import free_udp_port
 from support.processes import REPO, child_env, stop_process
 
@@ -126,221 +123,6 @@ class Processes:
             p.terminate()
 
 
-class Gcs:
-    """A minimal ground station on ``udpin:127.0.0.1:PORT`` (the plant's GCS link sends here)."""
-
-    def __init__(self, port: int) -> None:
-        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190,
-                                               dialect="common")
-        self.statustexts: list[str] = []
-        self.events: list[tuple[int, int]] = []  # the vehicle's events: (code, time_boot_ms), quadrotor.protocol
-        self.reached: list[int] = []
-        self.last_time_ms = 0  # mission time: the vehicle's boot-time stamps minus its FLIGHT_T0
-        self.flight_t0_ms: int | None = None
-        self.heartbeat: Any = None
-
-    def close(self) -> None:
-        self.conn.close()
-
-    def saw(self, *kinds: int) -> bool:
-        """Whether the vehicle announced any of these events (by code, whatever its words)."""
-        return any(code in kinds for code, _ in self.events)
-
-    def _note(self, m: Any) -> None:
-        t = m.get_type()
-        if t == "STATUSTEXT":
-            self.statustexts.append(m.text)
-        elif t == "NAMED_VALUE_INT" and m.name == EVENT_VALUE_NAME and m.get_srcSystem() == 1 \
-                and m.get_srcComponent() == 1:
-            self.events.append((int(m.value), int(m.time_boot_ms)))
-        elif t == "MISSION_ITEM_REACHED":
-            self.reached.append(m.seq)
-        elif t == "HEARTBEAT" and m.get_srcSystem() == 1 and m.get_srcComponent() == 1:
-            self.heartbeat = m
-        elif t == "NAMED_VALUE_INT" and m.name == "FLIGHT_T0" and m.get_srcComponent() == 1 \
-                and m.value != self.flight_t0_ms:
-            self.flight_t0_ms, self.last_time_ms = m.value, 0
-        elif t in ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT") and m.get_srcSystem() == 1 \
-                and m.get_srcComponent() == 1 and self.flight_t0_ms is not None:  # the vehicle's clock only
-            self.last_time_ms = max(self.last_time_ms, m.time_boot_ms - self.flight_t0_ms)
-
-    def recv(self, types: list[str] | None, timeout: float) -> Any:
-        deadline = time.monotonic() + timeout
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return None
-            m = self.conn.recv_match(blocking=True, timeout=min(left, 0.1))
-            if m is None:
-                continue
-            self._note(m)
-            if types is None or m.get_type() in types:
-                return m
-
-    def wait_for(self, pred: Any, timeout: float, what: str) -> Any:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            m = self.recv(None, min(0.2, max(0.0, deadline - time.monotonic())))
-            if m is not None and pred(m):
-                return m
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-
-    def wait_vehicle(self, timeout: float = 10.0) -> None:
-        self.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, timeout,
-                      "the plant's heartbeat")
-
-    def upload(self, items: list[MissionItem], timeout: float = 10.0) -> None:
-        mav = self.conn.mav
-        mav.mission_count_send(1, 1, len(items), mavlink.MAV_MISSION_TYPE_MISSION)
-        deadline = time.monotonic() + timeout
-        last_send = time.monotonic()
-        while time.monotonic() < deadline:
-            m = self.recv(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], 0.5)
-            if m is None:
-                if time.monotonic() - last_send > 1.5:
-                    mav.mission_count_send(1, 1, len(items), mavlink.MAV_MISSION_TYPE_MISSION)
-                    last_send = time.monotonic()
-                continue
-            if m.get_type() == "MISSION_ACK":
-                assert m.type == mavlink.MAV_MISSION_ACCEPTED, f"upload rejected: {m}"
-                return
-            it = items[m.seq]
-            mav.mission_item_int_send(1, 1, it.seq, it.frame, it.command, 1 if it.seq == 0 else 0, it.autocontinue,
-                                      it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z,
-                                      mavlink.MAV_MISSION_TYPE_MISSION)
-            last_send = time.monotonic()
-        raise AssertionError("mission upload timed out")
-
-    def command(self, cmd: int, *params: float, timeout: float = 5.0) -> int:
-        p = [*params, 0, 0, 0, 0, 0, 0, 0][:7]
-        for _ in range(5):
-            self.conn.mav.command_long_send(1, 1, cmd, 0, *p)
-            m = self.recv(["COMMAND_ACK"], timeout / 5)
-            while m is not None and m.command != cmd:
-                m = self.recv(["COMMAND_ACK"], timeout / 5)
-            if m is not None:
-                return int(m.result)
-        raise AssertionError(f"no COMMAND_ACK for command {cmd}")
-
-    def arm_and_start(self) -> None:
-        assert self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
-        assert self.command(mavlink.MAV_CMD_MISSION_START, 0, 0) == mavlink.MAV_RESULT_ACCEPTED
-
-    def force_disarm(self) -> int:
-        return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)
-
-    def wait_mission_time(self, t_s: float, timeout: float, procs: list[Proc] | None = None) -> None:
-        deadline = time.monotonic() + timeout
-        while self.last_time_ms < t_s * 1000:
-            if time.monotonic() > deadline:
-                logs = "\n".join(p.log()[-3000:] for p in procs or [])
-                raise AssertionError(f"mission time {self.last_time_ms / 1000} s < {t_s} s after {timeout} s\n{logs}")
-            self.recv(None, 0.2)
-
-
-class LinkProxy:
-    """A loopback relay on the link between plant and companion (the plant's ``--companion`` points at ``port``):
-    each plant datagram goes to :meth:`from_plant`, each companion datagram to :meth:`from_companion`, which forward
-    them unchanged unless a subclass does otherwise. The receive loop is bounded (300 s) whatever the test does."""
-
-    def __init__(self, companion_port: int) -> None:
-        import threading
-
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.1)
-        self.port = self.sock.getsockname()[1]
-        self.companion = ("127.0.0.1", companion_port)
-        self.plant: tuple[str, int] | None = None
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def from_plant(self, data: bytes) -> None:
-        self.sock.sendto(data, self.companion)
-
-    def from_companion(self, data: bytes) -> None:
-        if self.plant is not None:
-            self.sock.sendto(data, self.plant)
-
-    def _run(self) -> None:
-        deadline = time.monotonic() + 300.0
-        while not self.stop.is_set() and time.monotonic() < deadline:
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            if addr == self.companion:
-                self.from_companion(data)
-            else:
-                self.plant = addr
-                self.from_plant(data)
-
-    def close(self) -> None:
-        self.stop.set()
-        self.thread.join(2)
-        self.sock.close()
-
-
-def read_plant_record(path: Path) -> tuple[list[str], np.ndarray, np.ndarray | None]:
-    """(header, one row per period flown, the closing row or None). The plant ends its record with the state after
-    the last period (no command: NaN in the w2_cmd columns). After a forced disarm in the air the record goes on
-    with the fall, the motors cut (every w2_cmd exactly 0) until the ground: those periods are not flown by the
-    companion (above the ground, unlike a landing's rows), and the first of them, the state at the disarm, is the
-    closing row."""
-    lines = path.read_text().splitlines()
-    header = lines[0].split(",")
-    rows = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:] if ln])
-    closing = None
-    cmd = [header.index(f"w2_cmd_{i}") for i in range(1, 5)]
-    if len(rows) and np.isnan(rows[-1, cmd[0]]):
-        closing, rows = rows[-1], rows[:-1]
-    cut = len(rows)
-    z = header.index("z")
-    while cut > 0 and (rows[cut - 1, cmd] == 0.0).all() and rows[cut - 1, z] > 0.0:  # landed rows (z = 0) stay
-        cut -= 1
-    if cut < len(rows):
-        closing, rows = rows[cut], rows[:cut]
-    if closing is not None:
-        assert len(rows) == 0 or closing[0] == rows[-1, 0] + 4000
-    assert not np.isnan(rows[:, header.index("w2_cmd_1")]).any()
-    return header, rows, closing
-
-
-def in_process_flight(n_steps: int, law: str = "cismc", source: str = "standard",
-                      items: list[MissionItem] | None = None, fault: Any = None,
-                      pid_preset: str = "per-degree") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The lockstep loop without sockets: state k -> measure -> controller -> float32 controls -> physics.
-
-    Returns (states (n, 12) at the start of each period, commanded w^2 as the plant applies them (n, 4),
-    controller outputs (n, 24), the state after the last period). The controls go through float32 exactly as
-    HIL_ACTUATOR_CONTROLS carries them (written out here, independently of quadrotor.wire.motor_command_into).
-    """
-    from quadlaws.controller import O_W2, Controller, ControllerConfig
-    from quadrotor.airframe import load_airframe
-    from quadrotor.mission import schedule_from_items
-    from quadrotor.physics import Vehicle
-    from quadrotor.wire import measure
-
-    home = Home()
-    af = load_airframe("paper")
-    sched = schedule_from_items(items or square_items(home), home)
-    v = Vehicle(af) if fault is None else Vehicle(af, fault=fault)
-    ctl = Controller(af, sched, ControllerConfig(law=law, pid_preset=pid_preset), dt=0.004)
-    xs, w2s, outs = np.zeros((n_steps, 12)), np.zeros((n_steps, 4)), np.zeros((n_steps, 24))
-    for k in range(n_steps):
-        t = (k * 4000) / 1e6
-        xs[k] = v.x
-        out = ctl.update(t, measure(v.x, source, home))
-        outs[k] = out
-        w2 = np.array([float(np.float32(out[O_W2 + i] / af.w2_max)) * af.w2_max for i in range(4)])
-        w2s[k] = w2
-        v.step(w2)
-    return xs, w2s, outs, v.x.copy()
-
-
 def wait_log(proc: Proc, text: str, timeout: float, count: int = 1) -> None:
     deadline = time.monotonic() + timeout
     while proc.log().count(text) < count:
@@ -401,68 +183,6 @@ def start_flight(procs: Processes, items: list[MissionItem] | None = None, compa
         gcs.close()
         raise
     return Flight(procs, gcs, plant, comp, rec_p, rec_c, stats, cp, gp)
-
-
-class Subscriber:
-    """A paho-mqtt client in its own thread that records every message on ``quadftc/#``, reconnecting by itself."""
-
-    def __init__(self, port: int, ca: Path | None = None, username: str | None = None,
-                 password: str | None = None) -> None:
-        import threading
-
-        import paho.mqtt.client as mqtt
-
-        self.messages: list[tuple[float, str, bytes]] = []
-        self.lock = threading.Lock()
-        self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=f"test-sub-{port}-{username}")
-        if ca is not None:
-            self.client.tls_set(ca_certs=str(ca))
-        if username is not None:
-            self.client.username_pw_set(username, password)
-        self.subscribed = threading.Event()
-        self.client.on_connect = lambda c, u, f, rc, p=None: c.subscribe("quadftc/#", qos=1)
-        self.client.on_subscribe = lambda c, u, mid, rc, p=None: self.subscribed.set()
-        self.client.on_message = self._on_message
-        self.client.reconnect_delay_set(0.05, 0.5)
-        self.client.connect("127.0.0.1", port, keepalive=5)
-        self.client.loop_start()
-        if not self.subscribed.wait(10.0):  # so no event published after this returns can be missed
-            self.close()
-            raise AssertionError(f"the test's MQTT subscriber could not subscribe on port {port} within 10 s")
-
-    def _on_message(self, client: Any, userdata: Any, msg: Any) -> None:
-        with self.lock:
-            self.messages.append((time.monotonic(), msg.topic, bytes(msg.payload)))
-
-    def publish(self, topic: str, payload: str | bytes, wait_s: float = 0.0) -> None:
-        """QoS 1; with ``wait_s``, until the broker's PUBACK (bounded): the broker has then handled it."""
-        info = self.client.publish(topic, payload, qos=1)
-        if wait_s > 0:
-            info.wait_for_publish(wait_s)
-            assert info.is_published(), f"no PUBACK within {wait_s} s"
-
-    def of(self, suffix: str, since: float = 0.0) -> list[tuple[float, dict[str, Any]]]:
-        import json
-
-        with self.lock:
-            got = [(t, p) for t, topic, p in self.messages if topic.endswith(suffix) and t >= since]
-        return [(t, json.loads(p)) for t, p in got]
-
-    def events(self, name: str) -> list[dict[str, Any]]:
-        return [e for _, e in self.of("/events") if e.get("event") == name]
-
-    def wait(self, pred: Any, timeout: float, what: str) -> Any:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            v = pred()
-            if v:
-                return v
-            time.sleep(0.02)
-        raise AssertionError(f"MQTT: timed out after {timeout} s waiting for {what}")
-
-    def close(self) -> None:
-        self.client.loop_stop()
-        self.client.disconnect()
 
 
 def make_tls_files(tmp: Path) -> tuple[Path, Path, Path]:

@@ -8,16 +8,9 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
-from companion_stack import (
-    LinkProxy,
-    Processes,
-    in_process_flight,
-    mavlink,
-    read_plant_record,
-    square_items,
-    start_flight,
-    wait_log,
-)
+from companion_stack import Processes, mavlink, square_items, start_flight, wait_log
+from flight_records import in_process_flight, read_plant_record
+from link_proxy import LinkProxy
 
 from companion.record import OUT_INDEX, read_record
 from mavframe.dialect import px4_mode_is_mission
@@ -187,7 +180,8 @@ def test_sigterm_stops_cleanly_and_a_restarted_plant_is_flown_again(procs):
 
 def start_flight_on(procs: Processes, f, items):
     """A new plant (new ground station) on the running companion's port."""
-    from companion_stack import Flight, Gcs
+    from companion_gcs import Gcs
+    from companion_stack import Flight
 
     gp = free_udp_port()
     gcs = Gcs(gp)

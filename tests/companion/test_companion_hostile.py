@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from companion_stack import in_process_flight, mavlink, read_plant_record, square_items, start_flight, wait_log
+from companion_stack import mavlink, square_items, start_flight, wait_log
+from flight_records import in_process_flight, read_plant_record
 
 from support.ports import free_udp_port
 

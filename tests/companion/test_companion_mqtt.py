@@ -7,7 +7,9 @@ import time
 
 import numpy as np
 import pytest
-from companion_stack import Subscriber, in_process_flight, read_plant_record, start_flight
+from companion_stack import start_flight
+from flight_records import in_process_flight, read_plant_record
+from mqtt_subscriber import Subscriber
 
 from companion.record import read_record
 from quadrotor.fault import Fault

@@ -12,7 +12,8 @@ import time
 
 import paho.mqtt.client as mqtt
 import pytest
-from companion_stack import Subscriber, start_flight
+from companion_stack import start_flight
+from mqtt_subscriber import Subscriber
 
 from companion.commands import MAX_PAYLOAD
 from quadrotor.protocol import VehicleEvent

@@ -11,7 +11,9 @@ import time
 from pathlib import Path
 
 import pytest
-from companion_stack import LinkProxy, read_plant_record, start_flight, wait_log
+from companion_stack import start_flight, wait_log
+from flight_records import read_plant_record
+from link_proxy import LinkProxy
 from test_companion_flight import assert_matches_in_process
 
 from quadrotor.geodetic import Home

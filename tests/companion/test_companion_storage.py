@@ -12,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from companion_stack import in_process_flight, read_plant_record, start_flight
+from companion_stack import start_flight
+from flight_records import in_process_flight, read_plant_record
 
 from companion.record import read_record
 

@@ -9,7 +9,9 @@ import time
 
 import numpy as np
 import pytest
-from companion_stack import Gcs, Processes, read_plant_record, start_flight, wait_log
+from companion_gcs import Gcs
+from companion_stack import Processes, start_flight, wait_log
+from flight_records import read_plant_record
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
