@@ -7,4 +7,4 @@ os.environ["PX4_SIM_SPEED_FACTOR"] = "0"
 
 # The tiers: tests marked by the fixtures that start processes, and every test checked for the processes it starts
 # (a plugin, so that it covers examples/laws/tests as well).
-pytest_plugins = ["support.tiers"]
+pytest_plugins = ["support.tiers", "pytester"]  # pytester: tests/test_tiers.py runs pytest on a test file
