@@ -4,6 +4,8 @@ out bit for bit: that is what the batch's speed rests on, and what a numba upgra
 
 from __future__ import annotations
 
+import types
+
 import numpy as np
 import pytest
 
@@ -43,7 +45,13 @@ def _fly(step, periods: int) -> np.ndarray:
 def test_kernels_without_reference_counting_fly_the_same_bits_as_with_it():
     import numba
 
-    counted = numba.njit(advance_world.py_func)  # the same source, numba's default (reference counting on)
+    # The same source with numba's default flags (reference counting on), under a name of its own so that numba's
+    # disk cache keeps it apart from advance_world (its index is per qualified name, not per flag): compiled once
+    # per version of the sources and of numba (the cache folder and numba's index say which), not at every run.
+    py = advance_world.py_func
+    twin = types.FunctionType(py.__code__, py.__globals__, "advance_world_counted", py.__defaults__, py.__closure__)
+    twin.__qualname__ = "advance_world_counted"
+    counted = numba.njit(cache=True)(twin)
     assert advance_world.targetoptions.get("_nrt") is False
     a, b = _fly(advance_world, 200), _fly(counted, 200)
     assert a[-1, 10] > 0.1  # it flew: the take-off, wind and fault branches ran
