@@ -74,7 +74,12 @@ class ScriptedVehicle:
                                                         it.param4, it.x, it.y, it.z, 0)
 
 
-FAST = Timeouts(default_s=0.05, item_s=0.02, retries=5)
+FAST = Timeouts(default_s=0.05, item_s=0.02, retries=5)  # where only the end counts: a bounded failure
+# Where every message is counted, no answer may be late by the download's clock: the scripted vehicle answers in
+# the next loop iteration, but a busy machine can stall the test longer than 20 ms (a spurious re-request once
+# broke the clean exchange's sequence). A timeout only costs its time when the vehicle really drops a request.
+PATIENT = Timeouts(default_s=0.5, item_s=0.25, retries=5)
+CLEAN = Timeouts(default_s=10.0, item_s=10.0, retries=5)
 
 
 def run_download(vehicle, timeouts=FAST):
@@ -89,7 +94,7 @@ def run_download(vehicle, timeouts=FAST):
 def test_download_gives_the_items_bit_for_bit_and_acks():
     items = square_items(HOME)
     v = ScriptedVehicle(items)
-    got, _ = run_download(v)
+    got, _ = run_download(v, CLEAN)
     assert got == items
     np.testing.assert_array_equal(schedule_from_items(got, HOME).points, schedule_from_items(items, HOME).points)
     assert v.seen == ["MISSION_REQUEST_LIST:", *[f"MISSION_REQUEST_INT:{i}" for i in range(5)], "MISSION_ACK:"]
@@ -97,7 +102,7 @@ def test_download_gives_the_items_bit_for_bit_and_acks():
 
 def test_lost_requests_are_re_sent_until_answered():
     v = ScriptedVehicle(square_items(HOME), drop_item_requests=[(3, 2)], drop_list_requests=1)
-    got, d = run_download(v)
+    got, d = run_download(v, PATIENT)
     assert len(got) == 5
     assert v.seen.count("MISSION_REQUEST_LIST:") == 2 and v.seen.count("MISSION_REQUEST_INT:3") == 3
     assert d.timeouts_seen == 3
