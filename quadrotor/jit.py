@@ -101,6 +101,7 @@ def _use_versioned_cache() -> None:
     os.environ["NUMBA_CACHE_DIR"] = str(here)
 
 
+_VERSIONED = _WANT_JIT and "NUMBA_CACHE_DIR" not in os.environ
 if _WANT_JIT:
     _use_versioned_cache()
 
@@ -121,6 +122,37 @@ def numba_types() -> Any:
     """numba's type module, for a signature compiled ahead of a call (only where JIT_ENABLED)."""
     assert _numba is not None
     return _numba.types
+
+_ROOT = Path(__file__).resolve().parents[1]
+# numba's own locators after ours, in numba's order (numba.core.caching.CacheImpl._locator_classes)
+_LOCATORS = ("quadrotor.jit.CheckoutCacheLocator,UserProvidedCacheLocator,InTreeCacheLocator,UserWideCacheLocator,"
+             "IPythonCacheLocator,ZipCacheLocator")
+
+if _numba is not None:  # defined in every process: one started by us inherits the variable below
+    try:
+        from numba.core.caching import UserProvidedCacheLocator
+    except ImportError:  # pragma: no cover - a numba that moved it: its own locators, keyed on the checkout's path
+        UserProvidedCacheLocator = None
+
+    if UserProvidedCacheLocator is not None:
+        class CheckoutCacheLocator(UserProvidedCacheLocator):  # type: ignore[misc, valid-type]
+            """numba's locator for a cache folder of our choosing, with the checkout's own files filed by their path
+            inside the checkout rather than by their absolute path: a fresh clone elsewhere (CI) finds the kernels
+            an earlier clone of the same sources compiled (numba checks each file's content, by hash, anyway)."""
+
+            @classmethod
+            def get_suitable_cache_subpath(cls, py_file: str) -> str:
+                try:
+                    rel = Path(py_file).resolve().parent.relative_to(_ROOT)
+                except ValueError:  # a law from a file elsewhere, a generated module: numba's own naming
+                    return str(super().get_suitable_cache_subpath(py_file))
+                return "checkout_" + ("_".join(rel.parts) or "root")
+
+        if _VERSIONED:
+            # through the environment, so that numba's re-reading of its NUMBA_* variables keeps it, and the
+            # processes a command starts (which inherit the cache folder too) use it as well
+            os.environ.setdefault("NUMBA_CACHE_LOCATOR_CLASSES", _LOCATORS)
+            _numba.config.CACHE_LOCATOR_CLASSES = os.environ["NUMBA_CACHE_LOCATOR_CLASSES"]
 
 
 def kernel(fn: F) -> F:

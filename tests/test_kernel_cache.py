@@ -1,10 +1,14 @@
-"""The numba cache's key (quadrotor.jit): the sources the kernels depend on, and only those."""
+"""The numba cache (quadrotor.jit): its key is the sources the kernels depend on, and only those; inside it the
+checkout's kernels are filed by their place in the checkout, not by its path on the disk."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
-from quadrotor.jit import _source_hash, kernel_sources
+import pytest
+
+from quadrotor.jit import JIT_ENABLED, _source_hash, kernel_sources
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -69,3 +73,17 @@ def test_the_key_is_a_hash_of_those_files():
         h.update(path.relative_to(ROOT).as_posix().encode())
         h.update(path.read_bytes())
     assert _source_hash() == h.hexdigest()[:16]
+
+
+@pytest.mark.skipif(not JIT_ENABLED, reason="QUADFTC_JIT=0: nothing is compiled, so nothing is cached")
+def test_the_checkouts_kernels_are_filed_by_their_place_in_the_checkout_so_another_clone_finds_them():
+    from quadrotor import jit, trig
+
+    locator = trig.sin_cos._cache._impl._locator  # numba's choice for a kernel of ours
+    assert type(locator) is jit.CheckoutCacheLocator
+    assert Path(locator.get_cache_path()) == Path(os.environ["NUMBA_CACHE_DIR"]) / "checkout_quadrotor"
+    assert jit.CheckoutCacheLocator.get_suitable_cache_subpath(str(ROOT / "quadlaws" / "law.py")) == \
+        "checkout_quadlaws"
+    elsewhere = "/opt/laws/my_law.py"  # a law from a file outside the checkout: numba's own naming, by its path
+    assert jit.CheckoutCacheLocator.get_suitable_cache_subpath(elsewhere) == \
+        jit.UserProvidedCacheLocator.get_suitable_cache_subpath(elsewhere)
