@@ -21,7 +21,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from quadrotor.protocol import EVENT_VALUE_NAME
 
-START_TIMEOUT_S = 30.0  # the first start may compile the numba kernels
+# The first start compiles the numba kernels: on a fresh clone, with another pytest-xdist worker compiling beside it
+# on a loaded machine, that was seen to take more than 30 s.
+START_TIMEOUT_S = 120.0
 
 
 class Peer:

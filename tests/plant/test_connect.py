@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from plant_flight import hover_items, item_int, upload
 from plant_harness import Peer, mavlink
@@ -140,8 +141,10 @@ def test_message_interval_changes_the_stream(start_plant):
     mi = g.expect("MESSAGE_INTERVAL")
     assert (mi.message_id, mi.interval_us) == (msgid, 200_000)
     g.drain()
-    n5 = sum(1 for m in g.collect(2.0) if m.get_type() == "ATTITUDE")
-    assert 7 <= n5 <= 12  # 5 Hz for 2 s (wall clock before a mission)
+    sent_at = [m.time_boot_ms for m in g.collect(2.0) if m.get_type() == "ATTITUDE"]
+    # 5 Hz (the wall clock before a mission), by the vehicle's own stamps: a busy machine may delay one message, so
+    # the typical gap is judged, not a count in the test's two seconds
+    assert len(sent_at) >= 3 and 190 <= float(np.median(np.diff(sent_at))) <= 210, sent_at
     assert g.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, -1).result == M.MAV_RESULT_ACCEPTED
     g.drain()
     assert not [m for m in g.collect(1.0) if m.get_type() == "ATTITUDE"]

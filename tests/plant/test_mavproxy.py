@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
-from plant_harness import Peer, mavlink
+from plant_harness import START_TIMEOUT_S, Peer, mavlink
 
 from quadrotor.geodetic import Home
 from sitl_plant.params import Params
@@ -112,7 +112,7 @@ def test_mavproxy_loads_lists_and_sets_fault(start_plant, tmp_path):
     p.peers.append(watcher)
     mp = MavProxy(mp_port, tmp_path)
     try:
-        mp.wait_for(r"Detected vehicle 1:1", 30.0)
+        mp.wait_for(r"Detected vehicle 1:1", START_TIMEOUT_S)
         watcher.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3),
                      ("127.0.0.1", listen))
         # the vehicle's own (MAVProxy's HEARTBEAT reaches this second ground station too, routed by the plant)
@@ -152,7 +152,7 @@ def test_stock_mavproxy_has_the_parameters_over_ftp_at_once(start_plant, tmp_pat
     p.peers.append(watcher)
     mp = MavProxy(mp_port, tmp_path, modules=None)
     try:
-        mp.wait_for(r"Detected vehicle 1:1", 30.0)
+        mp.wait_for(r"Detected vehicle 1:1", START_TIMEOUT_S)
         # "(ftp)": the parameters came over FTP, not from the PARAM_REQUEST_LIST fallback after MAVProxy's FTP
         # timeout; the 10 s bound (under that timeout) only keeps the wait finite
         n_params = int(mp.wait_for(r"Received (\d+) parameters \(ftp\)", 10.0).group(1))

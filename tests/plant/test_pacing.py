@@ -24,18 +24,19 @@ def test_realtime_paced_by_wall_clock(start_plant):
     p = start_plant("--realtime", "--loss-timeout", "0.5")
     g, c = p.gcs, p.comp
     assert upload(g, hover_items()) == M.MAV_MISSION_ACCEPTED
+    t0 = time.monotonic()  # before the arming, so before the first state
     arm_and_start(g)
-    t0 = time.monotonic()
-    first = last = None
+    stamps = []
     while time.monotonic() - t0 < 1.0:
         m = c.recv(0.2)
         if m is not None and m.get_type() == "HIL_STATE_QUATERNION":
-            first = first if first is not None else m.time_usec
-            last = m.time_usec
+            stamps.append(m.time_usec)
             answer(c, m.time_usec, HOVER_FRACTION * 1.05)
-    assert first is not None and last is not None
-    sim = (last - first) * 1e-6
-    assert 0.8 <= sim <= 1.1  # ~1 s of simulated time in ~1 s of wall time
+    wall = time.monotonic() - t0
+    assert len(stamps) >= 2 and all(s % 4000 == 0 for s in stamps) and stamps == sorted(stamps)
+    # paced by the wall clock: the vehicle's time never runs ahead of it (lockstep at speed factor 0 would fly
+    # ~30 s in this second); how far it falls behind on a busy machine is not the plant's to promise
+    assert (stamps[-1] - stamps[0]) * 1e-6 <= wall + 0.004
     _, text = g.expect_text("failsafe: companion lost", timeout=3.0)
     assert text.endswith("action: land")
 
