@@ -47,6 +47,7 @@ def test_the_guard_records_the_spawn_events_of_a_test_and_names_the_missing_mark
                                  "broker": ["/usr/sbin/mosquitto -c m.conf"]}
     assert guard.missing(["processes"]) == {"broker": ["/usr/sbin/mosquitto -c m.conf"]}
     assert guard.missing(["processes", "broker"]) == {}
+    assert guard.missing(["docker"]) == {}  # a Docker test starts programs and brokers by nature
     guard.begin()
     guard.audit("os.fork", ())
     assert guard.missing(["broker"]) == {"processes": ["<fork of the test process>"]}

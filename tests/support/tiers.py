@@ -13,8 +13,8 @@ events (``subprocess.Popen``, ``os.posix_spawn``, ``os.system``, ``os.fork``, ``
 its call the children still alive are read from /proc (for a start that raises no audit event, such as
 multiprocessing's spawn and forkserver methods). Each program needs a marker (:func:`marker_for`): a Mosquitto
 program ``broker``, a Docker program ``docker``, anything else ``processes``, save the few short-lived tools in
-:data:`TOOLS`. A test that started a program without its marker errors at teardown, naming the program and the
-marker, in the fast tier and in the whole run alike.
+:data:`TOOLS`; a ``docker`` test may start any of them. A test that started a program without its marker errors
+at teardown, naming the program and the marker, in the fast tier and in the whole run alike.
 
 Limits: the session's last test (of each xdist worker) is not checked during its teardown, since the session's
 own fixtures are finalised there (a Docker engine stopped by the CLI) and their programs are nobody's test's.
@@ -152,6 +152,8 @@ class SpawnGuard:
     def missing(self, markers: Iterable[str]) -> dict[str, list[str]]:
         """For each marker the started programs need and ``markers`` lack, the programs (as command lines)."""
         have = set(markers)
+        if have & {"docker", "compose_flight"}:  # a Docker test runs programs and brokers by nature (the CLI)
+            have |= {"processes", "broker"}
         out: dict[str, list[str]] = {}
         for argv in self.started:
             need = marker_for(argv)
