@@ -38,7 +38,8 @@ DOCKER_GROUP = "docker-engine"
 
 # Programs a unit test may run: short, local, nothing to stop. git reads the checkout (tests/test_repository.py);
 # the others are what the standard library and numba's or matplotlib's start-up probe the machine with.
-TOOLS = frozenset({"git", "ldconfig", "ldconfig.real", "uname", "gcc", "cc", "ld", "fc-list", "fc-match", "file"})
+TOOLS = frozenset({"git", "ldconfig", "ldconfig.real", "uname", "gcc", "cc", "ld", "objdump", "fc-list", "fc-match",
+                   "file"})
 _BROKER_PROGRAMS = ("mosquitto",)  # mosquitto, mosquitto_passwd, mosquitto_pub, mosquitto_sub
 _DOCKER_PROGRAMS = frozenset({"docker", "dockerd", "docker-compose", "containerd", "docker-engine", "build-images"})
 _SPAWN_EVENTS = frozenset({"subprocess.Popen", "os.posix_spawn", "os.system", "os.fork", "os.forkpty"})
