@@ -23,19 +23,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from companion_stack import (
-    REPO,
-    Subscriber,
-    child_env,
-    free_tcp_port,
-    in_process_flight,
-    read_plant_record,
-    start_flight,
-)
+from companion_stack import start_flight
+from flight_records import in_process_flight, read_plant_record
+from mqtt_subscriber import Subscriber
 
 from mavframe import signing_key
 from mavframe.command_signature import signed_command
 from quadrotor.protocol import VehicleEvent
+from support.ports import free_tcp_port
+from support.processes import REPO, child_env
 
 pytestmark = [pytest.mark.processes, pytest.mark.broker]
 ARMED = 128
