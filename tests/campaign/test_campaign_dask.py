@@ -16,6 +16,7 @@ from quadftc.lab.campaign.run import run_campaign
 from quadftc.lab.campaign.spec import parse_spec
 from support.dask_client import connect
 from support.ports import free_tcp_port
+from support.processes import child_env
 
 pytestmark = pytest.mark.processes
 
@@ -34,11 +35,13 @@ def cluster(tmp_path):
 
     def start(name, *args, env=None):
         out = open(logs / f"{name}.log", "w")  # noqa: SIM115 - closed with the process below
-        procs[name] = (subprocess.Popen([DASK, *args], stdout=out, stderr=subprocess.STDOUT, env=env), out)
+        # the checkout's code first on the path, as the client runs it (an installed quadftc may be another's)
+        procs[name] = (subprocess.Popen([DASK, *args], stdout=out, stderr=subprocess.STDOUT, env=env or child_env()),
+                       out)
 
     start("scheduler", "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard")
     # one kernel thread per worker: two workers share this machine's cores
-    env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+    env = {**child_env(), "NUMBA_NUM_THREADS": "1"}
     for name in ("wa", "wb"):
         start(name, "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard", "--name", name, env=env)
     client = None
