@@ -9,8 +9,10 @@ import time
 
 import pytest
 from plant_flight import arm_and_start, fly, hover_items, upload
-from plant_harness import Peer, free_udp_port, mavlink
+from plant_harness import Peer, mavlink
 from test_mavproxy import MavProxy
+
+from support.ports import free_udp_port
 
 pytestmark = pytest.mark.processes
 M = mavlink

@@ -7,11 +7,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from plant_harness import free_udp_port
 from test_fence_rally import a_fence, rally_points
 from test_mavproxy import MavProxy
 
 from quadrotor.mission import MissionItem
+from support.ports import free_udp_port
 
 pytestmark = pytest.mark.processes
 ROW = r"^(\d+) (\d+) ([-\d.]+) ([-\d.]+) ([-\d.]+) p1=([-\d.]+)"

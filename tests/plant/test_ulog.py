@@ -19,7 +19,7 @@ from pyulog import ULog
 from pyulog_tools import pyulog_tools_say_nothing_wrong
 from quadrotor.airframe import load_airframe
 from sitl_plant.params import PARAM_DEFS
-from small_disk import small_disk
+from support.small_disk import small_disk
 
 pytestmark = pytest.mark.processes
 M = mavlink
