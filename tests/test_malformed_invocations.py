@@ -11,6 +11,7 @@ import pytest
 
 from companion import cli as companion_cli
 from quadftc import cli as quadftc_cli
+from quadftc.cli import simulate as simulate_cli
 from sitl_plant import cli as plant_cli
 
 BAD_YAML = "a: 1\nk_x: [1, 2\nb: 3\n"
@@ -123,6 +124,8 @@ def test_a_malformed_invocation_is_one_line_and_exit_2(command, args, names, fil
     monkeypatch.setattr("sitl_plant.autopilot.Autopilot.run", _refuse_start)
     monkeypatch.setattr("companion.daemon.Companion.run", _refuse_start)
     monkeypatch.setattr("quadftc.lab.simulate.simulate", _refuse_start)
+    # and where the command took it at import (imported here first, it must not keep the stand-in afterwards)
+    monkeypatch.setattr(simulate_cli, "simulate", _refuse_start)
     monkeypatch.setattr("subprocess.Popen", _refuse_start)
     argv = [a.replace("{d}", str(files)) for a in args]
     main = {"plant": plant_cli.main, "companion": companion_cli.main, "quadftc": quadftc_cli.main}[command]

@@ -23,6 +23,7 @@ def topics(path):
     return {d.name: d.data for d in ULog(str(path)).data_list}
 
 
+@pytest.mark.processes  # runs pyulog's command-line tools
 def test_simulate_ulog_holds_the_flight_csv(tmp_path):
     out, ulg = tmp_path / "sim", tmp_path / "sim.ulg"
     code = quadftc(["simulate", "--duration", "12", "--gamma", "0.3", "--fault-time", "10", "--no-plots",

@@ -80,6 +80,7 @@ def test_the_pd_policy_flies_the_hover_as_its_gains_promise(tmp_path):
     assert flight.acc[5] == 0.0  # A_CRASH: none
 
 
+@pytest.mark.processes
 def test_simulate_flies_a_policy_file_from_the_command_line(tmp_path):
     env = QuadEnv()
     path = save_policy(tmp_path / "pd.npz", pd_policy(env))
