@@ -8,6 +8,7 @@ import json
 import shutil
 
 import numpy as np
+import pytest
 from pyulog import ULog
 
 from pyulog_tools import pyulog_tools_say_nothing_wrong
