@@ -10,7 +10,9 @@ import time
 from pathlib import Path
 
 import pytest
-from gcs_stack import REPO, start_stack
+from gcs_stack import start_stack
+
+from support.processes import REPO
 
 sys.path.insert(0, str(REPO / "benchmarks"))
 from bench_stock_flows import Ground, run
