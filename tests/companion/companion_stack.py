@@ -221,3 +221,13 @@ def start_tls_broker(procs: Processes, port: int, ca: Path, crt: Path, key: Path
         time.sleep(0.02)
     p.kill()
     raise RuntimeError(f"mosquitto (TLS) did not listen on {port} within 5 s: {p.log()}")
+
+
+# The benchmarks (benchmarks/bench_soak*.py, bench_companion_loop.py) take these from here too.
+from flight_records import in_process_flight, read_plant_record  # noqa: E402
+from mqtt_subscriber import Subscriber  # noqa: E402
+
+from support.ports import free_tcp_port  # noqa: E402
+
+__all__ = ["REPO", "SQUARE_POINTS", "Processes", "Subscriber", "child_env", "free_tcp_port", "free_udp_port",
+           "in_process_flight", "read_plant_record", "square_items", "start_flight", "wait_log"]

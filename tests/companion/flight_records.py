@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from companion_stack import square_items
 
 from quadrotor.geodetic import Home
 from quadrotor.mission import MissionItem
@@ -59,6 +58,8 @@ def in_process_flight(n_steps: int, law: str = "cismc", source: str = "standard"
 
     home = Home()
     af = load_airframe("paper")
+    from companion_stack import square_items  # here: companion_stack re-exports this module's names
+
     sched = schedule_from_items(items or square_items(home), home)
     v = Vehicle(af) if fault is None else Vehicle(af, fault=fault)
     ctl = Controller(af, sched, ControllerConfig(law=law, pid_preset=pid_preset), dt=0.004)
