@@ -146,7 +146,12 @@ if _numba is not None:  # defined in every process: one started by us inherits t
                     rel = Path(py_file).resolve().parent.relative_to(_ROOT)
                 except ValueError:  # a law from a file elsewhere, a generated module: numba's own naming
                     return str(super().get_suitable_cache_subpath(py_file))
-                return "checkout_" + ("_".join(rel.parts) or "root")
+                if not rel.parts or rel.parts[0] not in _PACKAGES:
+                    # a law file inside the checkout but outside the packages (tests/law_files, examples) is loaded
+                    # as a module named after its absolute path (quadlaws.registry), and its cached kernels name that
+                    # module: another checkout's entry would name a module this one never loads
+                    return str(super().get_suitable_cache_subpath(py_file))
+                return "checkout_" + "_".join(rel.parts)
 
         if _VERSIONED:
             # through the environment, so that numba's re-reading of its NUMBA_* variables keeps it, and the

@@ -45,6 +45,7 @@ def _check_rows(rows: list[dict]) -> None:
             s["completed"], s["rms_position_error_m"], (s["crash"] or {}).get("time_s"))
 
 
+@pytest.mark.processes  # the local engine starts its worker processes
 def test_a_file_law_is_a_campaign_law_with_simulates_rows(tmp_path, monkeypatch):
     monkeypatch.chdir(ROOT)
     _check_rows(_rows(_doc(LAW, "cismc"), tmp_path / "c", chunk=len(GAMMAS)))

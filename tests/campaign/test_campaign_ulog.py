@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pyarrow.parquet as pq
+import pytest
 import yaml
 from pyulog import ULog
 
@@ -21,6 +22,7 @@ def _topics(path):
     return {d.name: d.data for d in ULog(str(path)).data_list}
 
 
+@pytest.mark.processes  # the campaign's local engine and pyulog's command-line tools run as processes
 def test_campaign_ulog_writes_each_flight_and_leaves_the_rows_alone(tmp_path):
     spec = tmp_path / "two.yaml"
     spec.write_text(yaml.safe_dump(SPEC, sort_keys=False))
@@ -55,6 +57,7 @@ def test_campaign_ulog_writes_each_flight_and_leaves_the_rows_alone(tmp_path):
                 np.testing.assert_array_equal(t[name][f], col, err_msg=f"{name}.{f}")
 
 
+@pytest.mark.processes
 def test_campaign_ulog_after_the_rows_writes_only_the_missing_ones(tmp_path):
     spec = tmp_path / "two.yaml"
     spec.write_text(yaml.safe_dump(SPEC, sort_keys=False))
