@@ -53,8 +53,9 @@ def test_qgc_connect_sequence(start_plant):
     INTEGER_NAMES = ("SIM_FAULT_MOT", "SIM_FAULT_KIND", "COM_OBL_ACT", "SIM_WIND_TURB", "SYS_FAILURE_EN", "GF_ACTION",
                      "RTL_TYPE", "FLW_TGT_ALT_M")
     # SIM_FAULT_MOT/_GAMMA/_T/_KIND, COM_OF_LOSS_T, COM_OBL_ACT, SIM_FAULT_RAMP/_LEVEL, SIM_WIND_*, the flight
-    # modes' and failure injection's, the geofence's and RTL_TYPE, follow-me's FLW_TGT_* (docs/plant.md)
-    n_params = 30
+    # modes' and failure injection's, the geofence's and RTL_TYPE, follow-me's FLW_TGT_*, the flight envelope's
+    # MPC_*, MIS_DIST_* and NAV_ACC_RAD (docs/plant.md)
+    n_params = 41
     while len(got) < n_params:
         pv = g.expect("PARAM_VALUE")
         # as PX4: integer parameters are INT32, their bytes in the float field (byte-wise); the others REAL32

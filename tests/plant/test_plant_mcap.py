@@ -101,9 +101,9 @@ def test_plant_mcap_is_refused_without_a_ulog(tmp_path):
     import subprocess
     import sys
 
-    from plant_harness import plant_env
+    from support.processes import child_env
 
     r = subprocess.run([sys.executable, "-m", "sitl_plant", "--no-log", "--mcap", str(tmp_path / "x.mcap")],
-                       capture_output=True, text=True, timeout=60, env=plant_env(), cwd=tmp_path)
+                       capture_output=True, text=True, timeout=60, env=child_env(), cwd=tmp_path)
     assert r.returncode == 2 and "--mcap" in r.stderr and "--no-log" in r.stderr
     assert not (tmp_path / "x.mcap").exists()
